@@ -1,0 +1,68 @@
+# farmmap: the two commands of a fresh machine are `make map DATE=2018-05-04` and `make test`.
+# Every target that runs code depends on `setup`, which is idempotent.
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+FARMMAP := $(VENV)/bin/farmmap
+FIELD ?= demo
+DATE ?= 2018-05-04
+SURVEYS ?= data/surveys
+STORE ?= data/maps
+export DAGSTER_HOME := $(CURDIR)/data/dagster
+# Debian packages whose shared libraries open3d (and VTK off screen) load at import time.
+SYSTEM_PACKAGES := libusb-1.0-0 libgomp1 libgl1 libegl1 libx11-6 libxrender1
+SYSTEM_LIBS := libusb-1.0.so.0 libgomp.so.1 libGL.so.1 libEGL.so.1 libX11.so.6 libXrender.so.1
+
+.PHONY: help setup system-deps map simulate validate test test-fast bench clean config
+
+help:  ## list the targets
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | column -t -s $$'\t'
+
+system-deps:  ## install the system libraries open3d loads (apt-get as root; otherwise print what is missing)
+	@missing=""; i=0; libs=($(SYSTEM_LIBS)); pkgs=($(SYSTEM_PACKAGES)); \
+	for lib in "$${libs[@]}"; do \
+	  ldconfig -p | grep -q "$$lib" || missing="$$missing $${pkgs[$$i]}"; i=$$((i+1)); \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing system packages:$$missing"; \
+	    DEBIAN_FRONTEND=noninteractive apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $$missing >/dev/null; \
+	  else \
+	    echo "missing system libraries; install them with: sudo apt-get install$$missing" >&2; exit 1; \
+	  fi; \
+	fi
+
+$(VENV)/.installed: pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "$(PYTHON) is required (the project targets Python 3.11)" >&2; exit 1; }
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $@
+
+setup: system-deps $(VENV)/.installed  ## create .venv and install farmmap with its dev extras (idempotent)
+	@mkdir -p $(DAGSTER_HOME) $(SURVEYS) $(STORE)
+
+map: setup  ## build the map of DATE (FIELD=demo simulates a missing date first)
+	$(FARMMAP) map --date $(DATE) --field $(FIELD) --surveys $(SURVEYS) --store $(STORE)
+
+simulate: setup  ## simulate the demo season into data/surveys
+	$(FARMMAP) simulate --field $(FIELD) --out $(SURVEYS)
+
+validate: setup  ## validate the survey of DATE
+	$(FARMMAP) validate $(SURVEYS)/$(FIELD)/$(DATE)
+
+config: setup  ## print the resolved config
+	$(FARMMAP) config show --field $(FIELD)
+
+test: setup  ## run the whole test suite (what CI runs)
+	$(PY) -m pytest -q
+
+test-fast: setup  ## the test suite without the slow end-to-end tests
+	$(PY) -m pytest -q -m "not slow"
+
+bench: setup  ## run the benchmarks, writing JSON under data/bench
+	$(PY) -m bench --out data/bench
+
+clean:  ## remove the data folder (surveys, work, maps, dagster home)
+	rm -rf data

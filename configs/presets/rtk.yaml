@@ -1,0 +1,3 @@
+# RTK-grade GNSS (2 cm) in the simulated season.
+simulate:
+  gnss_noise: rtk

@@ -1,0 +1,114 @@
+"""Stage results on disk, keyed by what made them (CONVENTIONS.md §7, §10).
+
+A stage result lives in `<work>/<field>/<date>/<stage>-<key>/` where `key` is a
+hash of the stage name, its config section and the keys of its inputs, as hloc
+names its outputs after their settings. A changed setting gives a new key, so
+only the stages it affects rerun. A result folder is written under a temporary
+name and renamed into place when complete, so a folder that exists is whole:
+a run killed mid-stage leaves only a `.tmp-*` folder, which the next run
+removes and redoes. Each result folder holds `config.json` (the resolved config
+section) and `report.json` (counts and timings) beside the stage's own files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel
+
+
+def stage_key(stage: str, config: BaseModel | dict[str, Any] | None, inputs: dict[str, str]) -> str:
+    """12 hex digits of sha256 over the stage name, its config and its input keys."""
+    cfg = config.model_dump(mode="json") if isinstance(config, BaseModel) else (config or {})
+    blob = json.dumps({"stage": stage, "config": cfg, "inputs": dict(sorted(inputs.items()))}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """A finished stage result folder."""
+
+    stage: str
+    key: str
+    path: Path
+
+    def report(self) -> dict[str, Any]:
+        return json.loads((self.path / "report.json").read_text())
+
+    @property
+    def ref(self) -> str:
+        """The input key that downstream stages hash: `<stage>-<key>`."""
+        return f"{self.stage}-{self.key}"
+
+
+class WorkArea:
+    """The stage results of one survey (field, date) under a work root."""
+
+    def __init__(self, root: Path, field: str, date: str) -> None:
+        self.root = Path(root) / field / date
+
+    def result(self, stage: str, key: str) -> StageResult | None:
+        """The finished result of `stage` with `key`, or None."""
+        path = self.root / f"{stage}-{key}"
+        return StageResult(stage, key, path) if (path / "report.json").exists() else None
+
+    @contextmanager
+    def writing(self, stage: str, key: str, config: BaseModel | None) -> Iterator[Path]:
+        """A temporary folder to write a result into; renamed into place on success."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        for stale in self.root.glob(f".tmp-{stage}-{key}-*"):
+            shutil.rmtree(stale, ignore_errors=True)
+        tmp = self.root / f".tmp-{stage}-{key}-{uuid.uuid4().hex[:8]}"
+        tmp.mkdir()
+        try:
+            if config is not None:
+                (tmp / "config.json").write_text(json.dumps(config.model_dump(mode="json"), indent=2, sort_keys=True))
+            yield tmp
+            if not (tmp / "report.json").exists():
+                raise RuntimeError(f"stage {stage} wrote no report.json in {tmp}")
+            final = self.root / f"{stage}-{key}"
+            if final.exists():  # an equal result finished meanwhile: keep it, results are deterministic
+                shutil.rmtree(tmp)
+            else:
+                _fsync_tree(tmp)
+                os.replace(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+
+
+def write_report(folder: Path, report: dict[str, Any], started: float) -> dict[str, Any]:
+    """Write report.json with the stage's counts and its wall time."""
+    out = {**report, "seconds": round(time.perf_counter() - started, 3)}
+    (folder / "report.json").write_text(json.dumps(out, indent=2, sort_keys=True, default=_json_default) + "\n")
+    return out
+
+
+def _json_default(obj: Any) -> Any:
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def _fsync_tree(folder: Path) -> None:
+    for path in folder.rglob("*"):
+        if path.is_file():
+            with open(path, "rb") as fh:
+                os.fsync(fh.fileno())
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

@@ -1,0 +1,45 @@
+"""The Dagster definitions of farmmap: assets per survey date, sensor, schedule, resources.
+
+Load with `dagster dev -m workflows.definitions` or `dagster-daemon run -m workflows.definitions`.
+Folders come from FARMMAP_SURVEYS, FARMMAP_WORK and FARMMAP_STORE (defaults under data/).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import dagster as dg
+
+from workflows.assets import survey_assets
+from workflows.partitions import surveys
+from workflows.resources import FarmmapResource
+from workflows.sensors import build_schedule, build_sensor
+
+
+def resource_from_env() -> FarmmapResource:
+    return FarmmapResource(
+        surveys_root=os.environ.get("FARMMAP_SURVEYS", "data/surveys"),
+        work_root=os.environ.get("FARMMAP_WORK", "data/work"),
+        store_root=os.environ.get("FARMMAP_STORE", "data/maps"),
+        preset=os.environ.get("FARMMAP_PRESET") or None,
+    )
+
+
+map_job = dg.define_asset_job("map_survey", selection=dg.AssetSelection.assets(*survey_assets),
+                              partitions_def=surveys, description="Build the map of one survey date.")
+
+
+def build_definitions(resource: FarmmapResource | None = None) -> dg.Definitions:
+    resource = resource or resource_from_env()
+    root = Path(resource.surveys_root)
+    return dg.Definitions(
+        assets=survey_assets,
+        jobs=[map_job],
+        sensors=[build_sensor(map_job, root)],
+        schedules=[build_schedule(map_job, root)],
+        resources={"farmmap": resource},
+    )
+
+
+defs = build_definitions()

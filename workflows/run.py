@@ -1,0 +1,94 @@
+"""Run the DAG of one survey in-process on the embedded instance (what `farmmap map` calls)."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import dagster as dg
+
+from workflows.assets import survey_assets
+from workflows.partitions import surveys
+from workflows.resources import FarmmapResource
+
+
+@dataclass
+class RunOutcome:
+    run_id: str
+    success: bool
+    materialized: dict[str, dict[str, str]]  # asset name -> its metadata as text
+    error: str | None
+
+
+def register_partition(instance: dg.DagsterInstance, key: str) -> bool:
+    """Add the survey's dynamic partition if it is new; True if it was added."""
+    if key in instance.get_dynamic_partitions(surveys.name):
+        return False
+    instance.add_dynamic_partitions(surveys.name, [key])
+    return True
+
+
+def materialize_survey(resource: FarmmapResource, key: str, instance: dg.DagsterInstance,
+                       on_step: Callable[[str, str], None] | None = None) -> RunOutcome:
+    """Materialise every survey asset of partition `key`; `on_step(asset, status)` follows the run."""
+    register_partition(instance, key)
+    tag = uuid.uuid4().hex
+    box: dict[str, object] = {}
+
+    def work() -> None:
+        try:
+            box["result"] = dg.materialize(survey_assets, partition_key=key, instance=instance,
+                                           resources={"farmmap": resource}, tags={"farmmap/cli": tag},
+                                           raise_on_error=False)
+        except Exception as exc:  # a definition error: report it as the outcome
+            box["error"] = exc
+
+    thread = threading.Thread(target=work, daemon=True)
+    thread.start()
+    seen: set[tuple[str, str]] = set()
+    while thread.is_alive():
+        thread.join(0.5)
+        if on_step is not None:
+            _follow(instance, tag, seen, on_step)
+    if on_step is not None:
+        _follow(instance, tag, seen, on_step)
+    if "error" in box:
+        raise box["error"]  # type: ignore[misc]
+    result = box["result"]
+    materialized: dict[str, dict[str, str]] = {}
+    for event in result.get_asset_materialization_events():  # type: ignore[attr-defined]
+        mat = event.asset_materialization
+        materialized[mat.asset_key.to_user_string()] = {k: str(v.value) for k, v in mat.metadata.items()}
+    error = None
+    if not result.success:  # type: ignore[attr-defined]
+        failures = [e for e in result.all_events if e.is_step_failure]  # type: ignore[attr-defined]
+        if failures:
+            info = failures[0].step_failure_data.error
+            error = _root_message(info)
+    return RunOutcome(result.run_id, bool(result.success), materialized, error)  # type: ignore[attr-defined]
+
+
+def _root_message(info) -> str:
+    """The message of the innermost user error of a step failure."""
+    while info is not None and info.cause is not None:
+        info = info.cause
+    return info.message.strip() if info is not None else "step failed"
+
+
+def _follow(instance: dg.DagsterInstance, tag: str, seen: set[tuple[str, str]],
+            on_step: Callable[[str, str], None]) -> None:
+    runs = instance.get_runs(filters=dg.RunsFilter(tags={"farmmap/cli": tag}), limit=1)
+    if not runs:
+        return
+    for record in instance.all_logs(runs[0].run_id):
+        event = record.dagster_event
+        if event is None or event.step_key is None:
+            continue
+        status = {"STEP_START": "started", "STEP_SUCCESS": "done", "STEP_FAILURE": "failed"}.get(event.event_type_value)
+        if status and (event.step_key, status) not in seen:
+            seen.add((event.step_key, status))
+            on_step(event.step_key, status)
+    time.sleep(0)
