@@ -1,6 +1,5 @@
 """Assets of one survey date: wiring of pipeline.steps, no maths (CONVENTIONS.md §2)."""
 
-from __future__ import annotations
 
 import dagster as dg
 

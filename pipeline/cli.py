@@ -1,0 +1,183 @@
+"""The `farmmap` command line (typer + rich).
+
+Only this module turns the project's exceptions into exit codes: bad input
+(InputError) exits 2 with one line naming the file and what is wrong.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from pipeline.config import field_config_path, load_config
+from pipeline.errors import FarmmapError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="farmmap: maps for farm robots from survey folders.")
+config_app = typer.Typer(no_args_is_help=True, help="Inspect the resolved config.")
+app.add_typer(config_app, name="config")
+console = Console()
+err_console = Console(stderr=True)
+
+ConfigFiles = Annotated[Optional[list[Path]], typer.Option("--config", "-c", help="Config YAML files, applied in order.")]
+Preset = Annotated[Optional[str], typer.Option("--preset", help="A named preset of configs/presets/.")]
+Overrides = Annotated[Optional[list[str]], typer.Option("--set", help="Override one key: section.key=value.")]
+
+
+def _progress() -> Progress:
+    return Progress(SpinnerColumn(), TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), console=console, transient=False)
+
+
+@config_app.command("show")
+def config_show(config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None,
+                field: Annotated[Optional[str], typer.Option(help="Also show this field's config.")] = None) -> None:
+    """Print the resolved config (defaults, preset, files, overrides) as JSON."""
+    cfg = load_config(config, preset, set_)
+    out = cfg.as_dict()
+    if field:
+        from pipeline.field import FieldConfig
+
+        out["field"] = FieldConfig.from_yaml(field_config_path(field)).model_dump(mode="json")
+    console.print_json(json.dumps(out))
+
+
+@app.command()
+def validate(survey: Annotated[Path, typer.Argument(help="The survey folder <root>/<field>/<date>.")],
+             config: ConfigFiles = None, preset: Preset = None) -> None:
+    """Check a survey folder against SURVEY_FORMAT.md; print every problem, one line each. Writes nothing."""
+    from pipeline.survey import validate_survey
+
+    cfg = load_config(config, preset)
+    problems = validate_survey(survey, cfg.validate_)
+    for problem in problems:
+        print(str(problem))
+    if problems:
+        err_console.print(f"[red]{len(problems)} problem(s)[/red] in {survey}")
+        raise typer.Exit(2)
+    console.print(f"[green]ok[/green] {survey}")
+
+
+@app.command()
+def simulate(field: Annotated[str, typer.Option(help="Field config name (configs/fields/).")] = "demo",
+             out: Annotated[Path, typer.Option(help="Surveys root to write into.")] = Path("data/surveys"),
+             dates: Annotated[Optional[int], typer.Option(help="Simulate only the first N dates.")] = None,
+             date: Annotated[Optional[list[str]], typer.Option(help="Simulate these dates (YYYY-MM-DD).")] = None,
+             seed: Annotated[Optional[int], typer.Option(help="Random seed (default from config).")] = None,
+             config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
+    """Simulate a synthetic strip-cropping season (camera, GNSS, lidar, odometry, ground truth)."""
+    from stages.simulate import FieldSpec, simulate_survey
+
+    cfg = load_config(config, preset, set_)
+    sim = cfg.simulate
+    if seed is not None:
+        sim = sim.model_copy(update={"seed": seed})
+    spec = FieldSpec.from_yaml(field_config_path(field))
+    chosen = [dt.date.fromisoformat(d) for d in date] if date else list(sim.dates)[: dates or None]
+    started = time.perf_counter()
+    written = []
+    with _progress() as progress:
+        for day in chosen:
+            task = progress.add_task(f"simulate {field} {day}", total=None)
+
+            def report(stage: str, done: int, total: int, task=task, day=day) -> None:
+                progress.update(task, description=f"simulate {field} {day}: {stage}", completed=done, total=total)
+
+            written.append(simulate_survey(spec, sim, day, out, progress=report))
+            progress.update(task, description=f"simulated {field} {day}")
+    for path in written:
+        console.print(f"  {path}")
+    console.print(f"simulated {len(written)} survey(s) in {time.perf_counter() - started:.1f} s")
+
+
+@app.command("map")
+def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
+         field: Annotated[str, typer.Option(help="Field name.")] = "demo",
+         surveys: Annotated[Path, typer.Option(help="Surveys root.")] = Path("data/surveys"),
+         store: Annotated[Path, typer.Option(help="Map store root.")] = Path("data/maps"),
+         work: Annotated[Path, typer.Option(help="Stage results root.")] = Path("data/work"),
+         field_config: Annotated[Optional[Path], typer.Option(help="Field config for a field without one in configs/fields/.")] = None,
+         config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
+    """Build the map of one survey date through the Dagster DAG, in-process."""
+    import dagster as dg
+
+    from workflows.partitions import partition_key
+    from workflows.resources import FarmmapResource
+    from workflows.run import materialize_survey
+
+    dt.date.fromisoformat(date)
+    started = time.perf_counter()
+    load_config(config, preset, set_)  # fail fast on a bad config, before anything runs
+    survey_path = surveys / field / date
+    if not survey_path.exists():
+        if field != "demo":
+            raise typer.BadParameter(f"{survey_path}: no such survey folder", param_hint="--date")
+        console.print(f"{survey_path} is missing: simulating it first")
+        simulate(field=field, out=surveys, dates=None, date=[date], seed=None, config=config, preset=preset, set_=set_)
+    os.environ.setdefault("DAGSTER_HOME", str(Path("data/dagster").resolve()))
+    Path(os.environ["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
+    resource = FarmmapResource(surveys_root=str(surveys), work_root=str(work), store_root=str(store),
+                               config_files=[str(c) for c in config or []], preset=preset, overrides=list(set_ or []),
+                               field_config=str(field_config) if field_config else None)
+    key = partition_key(field, date)
+    with dg.DagsterInstance.get() as instance, _progress() as progress:
+        task = progress.add_task(f"map {key}", total=3)
+
+        def on_step(step: str, status: str) -> None:
+            progress.update(task, description=f"map {key}: {step} {status}", advance=1 if status == "done" else 0)
+
+        outcome = materialize_survey(resource, key, instance, on_step=on_step)
+    if not outcome.success:
+        err_console.print(f"[red]error[/red] {outcome.error}")
+        raise typer.Exit(2)
+    table = Table(title=f"built {key} in {time.perf_counter() - started:.1f} s (run {outcome.run_id[:8]})")
+    table.add_column("asset")
+    table.add_column("what")
+    for asset, meta in outcome.materialized.items():
+        shown = {k: v for k, v in meta.items() if k != "path" and not k.startswith("fingerprint")}
+        what = ", ".join(f"{k}={v}" for k, v in list(shown.items())[:8])
+        table.add_row(asset, (meta.get("path", "") + "\n" if meta.get("path") else "") + what)
+    console.print(table)
+
+
+@app.command("surveys")
+def list_surveys(root: Annotated[Path, typer.Option(help="Surveys root.")] = Path("data/surveys")) -> None:
+    """List the survey folders under a surveys root and whether they are READY."""
+    from pipeline.survey import discover_surveys
+
+    for field, day, path, ready in discover_surveys(root):
+        console.print(f"{field} {day} {'READY' if ready else 'incomplete'} {path}")
+
+
+def main() -> None:
+    """Console entry point: project errors become one line and an exit code."""
+    try:
+        rc = app(standalone_mode=False)
+        sys.exit(rc if isinstance(rc, int) else 0)
+    except FarmmapError as exc:
+        err_console.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+        sys.exit(exc.exit_code)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except Exception as exc:  # click's usage errors
+        import click
+
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        if isinstance(exc, click.exceptions.Abort):
+            sys.exit(130)
+        raise
+
+
+if __name__ == "__main__":
+    main()
