@@ -10,3 +10,5 @@ simulate:
 keyframes:
   min_parallax_px: 18.0
   min_overlap: 0.6
+grid:
+  max_bridge_m: 3.0          # consecutive keyframes farther apart than this are not joined into a path

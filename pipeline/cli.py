@@ -143,9 +143,9 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
     table.add_column("asset")
     table.add_column("what")
     for asset, meta in outcome.materialized.items():
-        shown = {k: v for k, v in meta.items() if k != "path" and not k.startswith("fingerprint")}
+        shown = {k: v for k, v in meta.items() if k not in ("path", "folder") and not k.startswith("fingerprint")}
         what = ", ".join(f"{k}={v}" for k, v in list(shown.items())[:8])
-        table.add_row(asset, (meta.get("path", "") + "\n" if meta.get("path") else "") + what)
+        table.add_row(asset, (meta["folder"] + "\n" if "folder" in meta else "") + what)
     console.print(table)
 
 

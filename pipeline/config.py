@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from pipeline.errors import ConfigError
 from pipeline.survey.config import ValidateConfig
+from stages.grid.config import GridConfig
 from stages.ingest.config import IngestConfig
 from stages.keyframes.config import KeyframesConfig
 from stages.simulate.config import SimulateConfig
@@ -45,6 +46,9 @@ class FarmmapConfig(BaseModel):
     ingest: IngestConfig = Field(default_factory=IngestConfig, description="Survey ingest (stages.ingest).")
     keyframes: KeyframesConfig = Field(
         default_factory=KeyframesConfig, description="Keyframe selection from the survey video (stages.keyframes)."
+    )
+    grid: GridConfig = Field(
+        default_factory=GridConfig, description="The mn-scaled mesh occupancy grid, directions and routes (stages.grid)."
     )
 
     def section(self, name: str) -> BaseModel:

@@ -20,7 +20,7 @@ def survey_validated(context: dg.AssetExecutionContext, farmmap: FarmmapResource
 @dg.asset(partitions_def=surveys, group_name="survey", description="Sensor streams in field ENU and their summary.")
 def survey_ingested(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_validated: dict) -> StageResult:
     result = ingest_step(farmmap.survey(context.partition_key), farmmap.config(), survey_validated["fingerprint"])
-    context.add_output_metadata({"path": str(result.path), **report_metadata(result.report())})
+    context.add_output_metadata({"folder": str(result.path), **report_metadata(result.report())})
     return result
 
 
@@ -31,7 +31,7 @@ def keyframes(context: dg.AssetExecutionContext, farmmap: FarmmapResource,
     if result is None:
         context.add_output_metadata({"skipped": "survey has no camera"})
         return None
-    context.add_output_metadata({"path": str(result.path), **report_metadata(result.report())})
+    context.add_output_metadata({"folder": str(result.path), **report_metadata(result.report())})
     return result
 
 

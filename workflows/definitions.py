@@ -12,7 +12,6 @@ from pathlib import Path
 import dagster as dg
 
 from workflows.assets import survey_assets
-from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
 from workflows.sensors import build_schedule, build_sensor
 
@@ -27,7 +26,7 @@ def resource_from_env() -> FarmmapResource:
 
 
 map_job = dg.define_asset_job("map_survey", selection=dg.AssetSelection.assets(*survey_assets),
-                              partitions_def=surveys, description="Build the map of one survey date.")
+                              description="Build the map of one survey date.")
 
 
 def build_definitions(resource: FarmmapResource | None = None) -> dg.Definitions:

@@ -60,7 +60,7 @@ def materialize_survey(resource: FarmmapResource, key: str, instance: dg.Dagster
     result = box["result"]
     materialized: dict[str, dict[str, str]] = {}
     for event in result.get_asset_materialization_events():  # type: ignore[attr-defined]
-        mat = event.asset_materialization
+        mat = event.step_materialization_data.materialization
         materialized[mat.asset_key.to_user_string()] = {k: str(v.value) for k, v in mat.metadata.items()}
     error = None
     if not result.success:  # type: ignore[attr-defined]
