@@ -25,7 +25,8 @@ import av
 from pipeline.config import field_config_path, load_config
 from pipeline.survey import open_survey, validate_survey
 from stages.keyframes import select_keyframes
-from stages.simulate import FieldSpec, simulate_survey
+from pipeline.field import FieldConfig
+from stages.simulate import simulate_survey
 
 
 def _peak_rss_mb() -> float:
@@ -38,7 +39,7 @@ def main() -> None:
     parser.add_argument("--preset", default=None, help="config preset (e.g. quick for a smoke run)")
     args = parser.parse_args()
     cfg = load_config(preset=args.preset)
-    spec = FieldSpec.from_yaml(field_config_path("demo"))
+    spec = FieldConfig.from_yaml(field_config_path("demo"))
     date = cfg.simulate.dates[0]
     result: dict[str, object] = {"date": date.isoformat()}
     with tempfile.TemporaryDirectory() as tmp:

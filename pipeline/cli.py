@@ -75,13 +75,14 @@ def simulate(field: Annotated[str, typer.Option(help="Field config name (configs
              seed: Annotated[Optional[int], typer.Option(help="Random seed (default from config).")] = None,
              config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
     """Simulate a synthetic strip-cropping season (camera, GNSS, lidar, odometry, ground truth)."""
-    from stages.simulate import FieldSpec, simulate_survey
+    from pipeline.field import FieldConfig
+    from stages.simulate import simulate_survey
 
     cfg = load_config(config, preset, set_)
     sim = cfg.simulate
     if seed is not None:
         sim = sim.model_copy(update={"seed": seed})
-    spec = FieldSpec.from_yaml(field_config_path(field))
+    spec = FieldConfig.from_yaml(field_config_path(field))
     chosen = [dt.date.fromisoformat(d) for d in date] if date else list(sim.dates)[: dates or None]
     started = time.perf_counter()
     written = []
@@ -156,6 +157,44 @@ def list_surveys(root: Annotated[Path, typer.Option(help="Surveys root.")] = Pat
 
     for field, day, path, ready in discover_surveys(root):
         console.print(f"{field} {day} {'READY' if ready else 'incomplete'} {path}")
+
+
+StoreRoot = Annotated[str, typer.Option("--store", help="Map store root (a folder or an fsspec URL).")]
+FieldName = Annotated[str, typer.Option("--field", help="Field name.")]
+
+
+@app.command()
+def versions(field: FieldName = "demo", store: StoreRoot = "data/maps") -> None:
+    """List the published versions of a field, newest last, with their parents and dates."""
+    from pipeline.store import MapStore
+
+    ms = MapStore(store)
+    latest = ms.latest(field)
+    table = Table(title=f"{field} in {store}")
+    for col in ("version", "parent", "dates", "created (UTC)", ""):
+        table.add_column(col)
+    for v in ms.versions(field):
+        table.add_row(v.name, v.parent or "-", ", ".join(v.dates), v.created_utc, "LATEST" if v.name == latest else "")
+    console.print(table)
+
+
+@app.command()
+def diff(version_a: Annotated[str, typer.Argument(help="Older version, e.g. v0001.")],
+         version_b: Annotated[str, typer.Argument(help="Newer version, e.g. v0002.")],
+         field: FieldName = "demo", store: StoreRoot = "data/maps") -> None:
+    """What changed between two versions: files, plants added/removed/grown, grid cells."""
+    from pipeline.store import diff_versions, load_map
+
+    console.print_json(json.dumps(diff_versions(load_map(store, field, version_a), load_map(store, field, version_b))))
+
+
+@app.command()
+def rollback(to: Annotated[str, typer.Argument(help="The version LATEST should name.")],
+             field: FieldName = "demo", store: StoreRoot = "data/maps") -> None:
+    """Move LATEST to another complete version (nothing is deleted or rewritten)."""
+    from pipeline.store import MapStore
+
+    console.print(f"LATEST of {field} is now {MapStore(store).rollback(field, to)}")
 
 
 def main() -> None:
