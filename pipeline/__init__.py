@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+# pycolmap 4.2.1 exports its own zlib deflate symbols: if it loads before zlib, a later PNG or
+# zlib write in the same process aborts (free(): invalid pointer). Loading zlib first avoids it.
+import zlib  # noqa: F401
 from typing import Any
 
 

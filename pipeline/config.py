@@ -23,6 +23,7 @@ from pipeline.survey.config import ValidateConfig
 from stages.grid.config import GridConfig
 from stages.ingest.config import IngestConfig
 from stages.keyframes.config import KeyframesConfig
+from stages.sfm.config import SfmConfig
 from stages.simulate.config import SimulateConfig
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
@@ -46,6 +47,9 @@ class FarmmapConfig(BaseModel):
     ingest: IngestConfig = Field(default_factory=IngestConfig, description="Survey ingest (stages.ingest).")
     keyframes: KeyframesConfig = Field(
         default_factory=KeyframesConfig, description="Keyframe selection from the survey video (stages.keyframes)."
+    )
+    sfm: SfmConfig = Field(
+        default_factory=SfmConfig, description="Structure from motion with pycolmap and georegistration (stages.sfm)."
     )
     grid: GridConfig = Field(
         default_factory=GridConfig, description="The mn-scaled mesh occupancy grid, directions and routes (stages.grid)."

@@ -1,0 +1,51 @@
+"""Thin adapter (CONVENTIONS §3): keyframes + GNSS/odometry -> georegistered SfM model and one report."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.types import Calibration
+from stages.sfm.config import SfmConfig
+from stages.sfm.georegister import GeoregResult, georegister, interpolate_track, not_georegistered, odometry_scale
+from stages.sfm.io import Keyframes
+from stages.sfm.reconstruct import SfmModel, reconstruct
+
+
+@dataclass(eq=False)
+class SfmRun:
+    model: SfmModel
+    georeg: GeoregResult
+
+    def report(self) -> dict[str, object]:
+        return {**self.model.report, "georegistration": self.georeg.report(),
+                "warnings": self.model.warnings + self.georeg.warnings}
+
+
+def run_sfm(keyframes: Keyframes, work_dir: Path, config: SfmConfig, calibration: Calibration | None = None,
+            gnss_t: NDArray[np.float64] | None = None, gnss_enu: NDArray[np.float64] | None = None,
+            gnss_sigma: float | NDArray[np.float64] | None = None, lever_arm_cam: NDArray[np.float64] | None = None,
+            odom_t: NDArray[np.float64] | None = None, odom_distance_m: NDArray[np.float64] | None = None) -> SfmRun:
+    """reconstruct (GNSS at keyframe times as spatial-matching priors) -> georegister, else odometry scale, else unscaled."""
+    positions: dict[str, NDArray[np.float64]] | None = None
+    sigmas: dict[str, float] = {}
+    if gnss_t is not None and gnss_enu is not None and len(gnss_t):
+        t = np.array([keyframes.times[n] for n in keyframes.names])
+        sig = np.broadcast_to(np.asarray(config.gnss_default_sigma_m if gnss_sigma is None else gnss_sigma, float),
+                              np.shape(gnss_t))
+        vals, ok = interpolate_track(t, np.asarray(gnss_t, float), np.column_stack([gnss_enu, sig]), config.gnss_max_gap_s)
+        positions = {n: vals[i, :3] for i, n in enumerate(keyframes.names) if ok[i]}
+        sigmas = {n: float(vals[i, 3]) if np.isfinite(vals[i, 3]) else config.gnss_default_sigma_m
+                  for i, n in enumerate(keyframes.names) if ok[i]}
+    model = reconstruct(keyframes.image_dir, keyframes.names, work_dir, config, calibration, positions, sigmas)
+    rec = model.reconstruction
+    if positions:
+        geo = georegister(rec, keyframes.times, gnss_t, gnss_enu, gnss_sigma, config, lever_arm_cam)
+    elif odom_t is not None and odom_distance_m is not None:
+        geo = odometry_scale(rec, keyframes.times, odom_t, odom_distance_m, config)
+    else:
+        geo = not_georegistered(rec, "no GNSS and no odometry")
+    return SfmRun(model, geo)

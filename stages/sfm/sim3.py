@@ -1,0 +1,181 @@
+"""Similarity transforms between point sets: Umeyama, RANSAC over minimal sets, and the level prior.
+
+- `umeyama`: least-squares similarity (Umeyama 1991, "Least-squares estimation of
+  transformation parameters between two point patterns", IEEE PAMI 13(4)).
+- `robust_sim3`: RANSAC over minimal sets of 3 points scored by MSAC (truncated
+  squared residuals), then Umeyama refits on the inliers until the set is stable.
+  pycolmap.estimate_sim3d_robust (LO-RANSAC) does the same for one scalar
+  threshold; this one takes a per-point threshold (GNSS sigmas differ per fix)
+  and weights the refit by 1 / threshold^2.
+- `rotation_std`: the 1-sigma uncertainty of the fitted rotation about its worst
+  axis, from the information matrix sum_i (|q_i|^2 I - q_i q_i^T) / sigma_i^2 of a
+  small rotation applied to the centred target points q_i. A straight row puts the
+  centres on a line and leaves the rotation about that line undetermined.
+- `level_about_axis`: resolve that rotation with the ground-robot prior that the
+  cameras' x axes (image right) are horizontal and their y axes point down.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pycolmap
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True, eq=False)
+class Similarity:
+    """x_dst = scale * R @ x_src + t."""
+
+    scale: float
+    R: NDArray[np.float64]  # (3, 3)
+    t: NDArray[np.float64]  # (3,)
+
+    def apply(self, points: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Transform points (N, 3) -> (N, 3)."""
+        return self.scale * np.asarray(points, dtype=np.float64) @ self.R.T + self.t
+
+    def to_pycolmap(self) -> pycolmap.Sim3d:
+        """The same transform as pycolmap.Sim3d (for Reconstruction.transform)."""
+        return pycolmap.Sim3d(float(self.scale), pycolmap.Rotation3d(self.R), self.t.reshape(3, 1))
+
+    def compose(self, inner: Similarity) -> Similarity:
+        """self o inner: first `inner`, then self."""
+        return Similarity(self.scale * inner.scale, self.R @ inner.R, self.scale * self.R @ inner.t + self.t)
+
+    @staticmethod
+    def identity() -> Similarity:
+        return Similarity(1.0, np.eye(3), np.zeros(3))
+
+
+@dataclass(frozen=True, eq=False)
+class RobustFit:
+    """A robust similarity and how each point agrees with it."""
+
+    transform: Similarity
+    inliers: NDArray[np.bool_]  # (N,)
+    residuals: NDArray[np.float64]  # (N,) |dst - T(src)|
+
+
+def umeyama(src: NDArray[np.float64], dst: NDArray[np.float64], with_scale: bool = True,
+            weights: NDArray[np.float64] | None = None) -> Similarity:
+    """Least-squares similarity dst ~ s R src + t from (N, 3) point pairs, N >= 3 (Umeyama 1991, eq. 40-42).
+
+    `weights` (N,), e.g. 1 / sigma^2, make it the weighted least-squares fit.
+    """
+    src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    mu_s, mu_d = w @ src, w @ dst
+    xs, xd = src - mu_s, dst - mu_d
+    var_s = float(w @ (xs**2).sum(axis=1))
+    cov = (xd * w[:, None]).T @ xs  # (3, 3)
+    u, d, vt = np.linalg.svd(cov)
+    signs = np.ones(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        signs[2] = -1.0
+    R = u @ np.diag(signs) @ vt
+    scale = float((d * signs).sum() / var_s) if with_scale and var_s > 0 else 1.0
+    return Similarity(scale, R, mu_d - scale * R @ mu_s)
+
+
+def refit_given_rotation(src: NDArray[np.float64], dst: NDArray[np.float64], R: NDArray[np.float64],
+                         weights: NDArray[np.float64] | None = None) -> Similarity:
+    """(Weighted) least-squares scale and translation of dst ~ s R src + t with R held fixed."""
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    mu_s, mu_d = w @ src, w @ dst
+    xs, xd = (src - mu_s) @ R.T, dst - mu_d
+    denom = float(w @ (xs**2).sum(axis=1))
+    scale = float(w @ (xs * xd).sum(axis=1) / denom) if denom > 0 else 1.0
+    return Similarity(scale, R, mu_d - scale * R @ mu_s)
+
+
+def _residuals(fit: Similarity, src: NDArray[np.float64], dst: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.linalg.norm(fit.apply(src) - dst, axis=1)
+
+
+def robust_sim3(src: NDArray[np.float64], dst: NDArray[np.float64], threshold: float | NDArray[np.float64],
+                iterations: int = 500, seed: int = 0, min_inliers: int = 3) -> RobustFit | None:
+    """RANSAC similarity dst ~ s R src + t, src/dst (N, 3), threshold scalar or (N,) in dst units.
+
+    Minimal sets of 3 points are fitted with Umeyama and scored by MSAC; the best
+    is refitted on its inliers until the inlier set stops changing. Returns None
+    when fewer than `min_inliers` (>= 3) points agree.
+    """
+    src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
+    n = len(src)
+    thr = np.broadcast_to(np.asarray(threshold, dtype=np.float64), (n,))
+    if n < max(3, min_inliers):
+        return None
+    rng = np.random.default_rng(seed)
+    best_score, best_fit = np.inf, None
+    trials = 1 if n == 3 else iterations
+    for _ in range(trials):
+        idx = np.arange(3) if n == 3 else rng.choice(n, size=3, replace=False)
+        if np.ptp(src[idx], axis=0).max() == 0:  # identical points: no scale
+            continue
+        fit = umeyama(src[idx], dst[idx])
+        if not np.isfinite(fit.scale) or fit.scale <= 0:
+            continue
+        score = float(np.minimum(_residuals(fit, src, dst) ** 2, thr**2).sum())
+        if score < best_score:
+            best_score, best_fit = score, fit
+    if best_fit is None:
+        return None
+    fit, inliers = best_fit, _residuals(best_fit, src, dst) < thr
+    for _ in range(10):
+        if inliers.sum() < 3:
+            return None
+        fit = umeyama(src[inliers], dst[inliers], weights=1.0 / thr[inliers] ** 2)
+        new = _residuals(fit, src, dst) < thr
+        if np.array_equal(new, inliers):
+            break
+        inliers = new
+    if inliers.sum() < max(3, min_inliers):
+        return None
+    return RobustFit(fit, inliers, _residuals(fit, src, dst))
+
+
+def rotation_std(dst_points: NDArray[np.float64], sigma: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+    """1-sigma uncertainty (rad) of a similarity's rotation about its worst axis, and that axis (3,) in dst.
+
+    dst_points (N, 3) are the fitted (target-frame) points, sigma (N,) their
+    isotropic 1-sigma errors. The information of a small rotation w is
+    J = sum_i (|q_i|^2 I - q_i q_i^T) / sigma_i^2 over the centred points q_i.
+    """
+    q = dst_points - dst_points.mean(axis=0)
+    w = 1.0 / np.asarray(sigma, dtype=np.float64) ** 2
+    J = (w * (q**2).sum(axis=1)).sum() * np.eye(3) - (q * w[:, None]).T @ q
+    evals, evecs = np.linalg.eigh(J)
+    lam = max(float(evals[0]), 1e-300)
+    return float(1.0 / np.sqrt(lam)), evecs[:, 0]
+
+
+def level_about_axis(R: NDArray[np.float64], axis: NDArray[np.float64], right_src: NDArray[np.float64],
+                     down_src: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Rotate R (src -> dst, dst z up) about the dst `axis` so that R @ right_src is horizontal and R @ down_src points down.
+
+    right_src / down_src (3,) are the mean camera x (image right) and y (image
+    down) axes in the source frame. Returns the corrected rotation, or None when
+    the axis is nearly vertical (rotating about it cannot level anything).
+    """
+    a = axis / np.linalg.norm(axis)
+    v = R @ (right_src / np.linalg.norm(right_src))
+    d = R @ (down_src / np.linalg.norm(down_src))
+    # z of Rot(a, th) v = A cos th + B sin th + C (Rodrigues)
+    A, B, C = v[2] - a[2] * (a @ v), np.cross(a, v)[2], a[2] * (a @ v)
+    amp = float(np.hypot(A, B))
+    if abs(a[2]) > 0.9 or amp < 1e-9:
+        return None
+    phi, delta = np.arctan2(B, A), np.arccos(np.clip(-C / amp, -1.0, 1.0))
+    best: tuple[bool, float, NDArray[np.float64]] | None = None
+    for theta in (phi + delta, phi - delta):
+        theta = (theta + np.pi) % (2 * np.pi) - np.pi
+        Q = pycolmap.Rotation3d(a * theta).matrix()
+        key = (bool((Q @ d)[2] < 0), -abs(theta), Q)
+        if best is None or key[:2] > best[:2]:
+            best = key
+    assert best is not None
+    return best[2] @ R
