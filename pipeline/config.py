@@ -20,7 +20,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from pipeline.errors import ConfigError
 from pipeline.survey.config import ValidateConfig
+from stages.gpc.config import GpcConfig
 from stages.grid.config import GridConfig
+from stages.lpc.config import LpcConfig
+from stages.plants.config import PlantsConfig
 from stages.ingest.config import IngestConfig
 from stages.keyframes.config import KeyframesConfig
 from stages.sfm.config import SfmConfig
@@ -54,6 +57,13 @@ class FarmmapConfig(BaseModel):
     grid: GridConfig = Field(
         default_factory=GridConfig, description="The mn-scaled mesh occupancy grid, directions and routes (stages.grid)."
     )
+    gpc: GpcConfig = Field(
+        default_factory=GpcConfig, description="The general point cloud G-PC: downsampling, outliers, ground, normals (stages.gpc)."
+    )
+    plants: PlantsConfig = Field(
+        default_factory=PlantsConfig, description="Plant detection and geometry from the G-PC (stages.plants)."
+    )
+    lpc: LpcConfig = Field(default_factory=LpcConfig, description="Localisation of a local cloud L-PC in the G-PC (stages.lpc).")
 
     def section(self, name: str) -> BaseModel:
         """The config model of one stage, by its section name."""

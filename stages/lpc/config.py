@@ -1,0 +1,82 @@
+"""Config of L-PC localisation against the G-PC (stages.lpc; seed 001 §2.3, §3.2.2, §3.3)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class LpcConfig(BaseModel):
+    """Global registration (FPFH + RANSAC, gated by the initial guess when there is one), ICP, verification."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    voxel_m: float = Field(
+        0.03, gt=0, description="The L-PC is down-sampled to this voxel (open3d voxel_down_sample) before the ICP."
+    )
+    normal_radius_m: float = Field(
+        0.06, gt=0, description="Radius of the hybrid KD-tree search for the L-PC normals (point-to-plane ICP)."
+    )
+    feature_voxel_m: float = Field(
+        0.08,
+        gt=0,
+        description="Keypoints of the global registration: both clouds voxel down-sampled to this (seed 001 §3.2.2 "
+        "extracts key points; a voxel grid gives evenly spread ones).",
+    )
+    fpfh_radius_m: float = Field(
+        0.3, gt=0, description="Radius of the FPFH descriptors (open3d compute_fpfh_feature), about 4 keypoint voxels."
+    )
+    fpfh_normal_radius_m: float = Field(0.16, gt=0, description="Normal radius of the keypoint clouds for FPFH.")
+    ransac_distance_m: float = Field(
+        0.12, gt=0, description="RANSAC inlier distance of the feature matches (1.5 keypoint voxels)."
+    )
+    ransac_iterations: int = Field(200_000, ge=1, description="RANSAC iterations (open3d RANSACConvergenceCriteria).")
+    ransac_confidence: float = Field(0.999, gt=0, lt=1, description="RANSAC early-stop confidence.")
+    seed: int = Field(0, description="Seed of open3d's random generator, so a localisation is repeatable.")
+    gate_radius_m: float = Field(
+        0.5,
+        gt=0,
+        description="With an initial guess (GNSS, odometry), a feature match is kept only if it moves the keypoint by "
+        "less than this from where the guess puts it, and the final pose must lie within this (horizontally) of the "
+        "guess. Must be below the row spacing: repeating rows make anything further ambiguous (ARCHITECTURE.md).",
+    )
+    gate_yaw_deg: float = Field(
+        10.0, gt=0, description="The final pose's heading must lie within this of the initial guess's."
+    )
+    crop_margin_m: float = Field(
+        0.3, ge=0, description="The G-PC is cropped to the guessed L-PC footprint grown by the gate and this margin."
+    )
+    icp_method: Literal["point_to_plane", "gicp"] = Field(
+        "point_to_plane",
+        description="Fine registration: open3d registration_icp with point-to-plane estimation (G-PC normals) or "
+        "registration_generalized_icp.",
+    )
+    icp_distances_m: list[float] = Field(
+        [0.15, 0.06, 0.03, 0.015],
+        min_length=1,
+        description="Coarse-to-fine ICP: one run per max correspondence distance, each from the previous result.",
+    )
+    icp_iterations: int = Field(60, ge=1, description="ICP iterations per distance (ICPConvergenceCriteria).")
+    structure_height_m: float = Field(
+        0.05,
+        ge=0,
+        description="L-PC points this far above the G-PC's ground model are structure (plants, posts): their fit "
+        "decides between rows, since the ground of a neighbouring row fits as well as the true one.",
+    )
+    verify_distance_m: float = Field(
+        0.02, gt=0, description="A point is an inlier of the verification when a G-PC point lies within this."
+    )
+    min_fitness: float = Field(0.8, gt=0, le=1, description="Verification: inlier fraction of all L-PC points.")
+    min_structure_fitness: float = Field(
+        0.7, gt=0, le=1, description="Verification: inlier fraction of the L-PC structure points."
+    )
+    min_structure_points: int = Field(
+        200,
+        ge=0,
+        description="Below this many structure points (a stretch of bare soil) the structure test is not applied "
+        "and the result relies on the ground alone, flagged in the reason.",
+    )
+    max_rmse_m: float = Field(
+        0.01, gt=0, description="Verification: RMSE of the inliers' point-to-plane residuals (about 3x the range noise)."
+    )

@@ -1,0 +1,77 @@
+"""Localisation error as the L-PC grows (seed 001 §3.3, Fig. 10: error against L-PC length).
+
+The seed reads the row from one end, accumulating the L-PC, and localises at
+seven stations 1.5 m apart: the error falls from about 12-13 mm on the first
+metre to about 5 mm. `lpc_growth_curve` replays that: sweeps already in the
+local (odometry) frame are accumulated one by one and the growing L-PC is
+localised after each addition; the first localisation uses `initial_guess`
+(None: global registration), each later one the previous answer when it was
+verified (tracking, as the platform would), else `initial_guess` again.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.errors import InputError
+from stages.lpc.config import LpcConfig
+from stages.lpc.localize import GpcLike, localize_lpc, pose_error
+
+
+@dataclass(frozen=True)
+class GrowthStep:
+    """The L-PC after `n_sweeps` sweeps and its localisation error."""
+
+    n_sweeps: int
+    n_points: int
+    length_cm: float  # extent of the L-PC along the direction of travel
+    ok: bool
+    translation_error_mm: float
+    rotation_error_deg: float
+    fitness: float
+    reason: str
+
+
+def _length_m(parts: Sequence[NDArray[np.float64]]) -> float:
+    """Length (m) of the L-PC along the direction of travel: its extent along the line from the first sweep's
+    centroid to the last one's (the local x axis, forward at the start, while they are within 5 cm)."""
+    xy = np.concatenate(parts)[:, :2]
+    travel = parts[-1][:, :2].mean(axis=0) - parts[0][:, :2].mean(axis=0)
+    axis = travel / np.linalg.norm(travel) if np.linalg.norm(travel) > 0.05 else np.array([1.0, 0.0])
+    proj = xy @ axis
+    return float(proj.max() - proj.min())
+
+
+def lpc_growth_curve(
+    sweeps: Sequence[NDArray[np.float64]],
+    true_poses: NDArray[np.float64] | Sequence[NDArray[np.float64]],
+    gpc: GpcLike,
+    config: LpcConfig,
+    initial_guess: NDArray[np.float64] | None = None,
+) -> list[GrowthStep]:
+    """Error after each added sweep (each (M_i, 3), local frame) against the true T_map_local.
+
+    true_poses: one (4, 4) for all steps (a drift-free local frame) or one per
+    step (the truth of the L-PC accumulated up to that sweep).
+    """
+    truth = np.asarray(true_poses, dtype=np.float64)
+    truth = np.broadcast_to(truth, (len(sweeps), 4, 4)) if truth.ndim == 2 else truth
+    if truth.shape != (len(sweeps), 4, 4):
+        raise InputError(f"lpc_growth_curve: {len(sweeps)} sweeps but true poses of shape {truth.shape}")
+    steps: list[GrowthStep] = []
+    parts: list[NDArray[np.float64]] = []
+    guess = initial_guess
+    for k, sweep in enumerate(sweeps):
+        parts.append(np.asarray(sweep, dtype=np.float64))
+        local = np.concatenate(parts)
+        res = localize_lpc(local, gpc, guess, config)
+        dt_mm, dr_deg = pose_error(res.T_map_local, truth[k])
+        steps.append(
+            GrowthStep(k + 1, len(local), _length_m(parts) * 100, res.ok, dt_mm, dr_deg, res.fitness, res.reason)
+        )
+        guess = res.T_map_local if res.ok else initial_guess
+    return steps

@@ -1,0 +1,184 @@
+"""L-PC localisation in the G-PC (seed 001 §2.3 and §3.3): where is the platform in the map?
+
+The seed registers the local cloud (L-PC, in the platform's odometry frame)
+onto the general one (G-PC) in two phases, a coarse alignment (NDT, from the
+normals) then key points; here:
+
+1. candidates: without a guess, global RANSAC over mutual FPFH matches of
+   voxel keypoints; with a guess (GNSS, odometry), the guess itself plus a
+   RANSAC over matches gated around it (register.gated_ransac), against the
+   G-PC cropped to the guessed footprint;
+2. each candidate is refined by coarse-to-fine point-to-plane ICP (or GICP);
+3. the best is verified: inlier fraction of all points and of the structure
+   points (plants: the ground of the next row fits as well as this one's, the
+   plants do not), inlier RMSE, and with a guess the gate itself.
+
+A guess one row off (ARCHITECTURE.md, "crop rows repeat") is REJECTED, never
+corrected: the true pose lies outside the gate by construction, every match
+that could reach it is gated out, and what remains inside the gate (the wrong
+row) fails the structure test, so the answer is `ok=False` with the reason.
+Correcting it would mean trusting a match beyond the stated prior, which is
+the row jump the pose graph must be protected from.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import open3d as o3d
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from pipeline.errors import InputError
+from stages.lpc.config import LpcConfig
+from stages.lpc.register import cloud, features, gated_ransac, global_ransac, refine_icp
+
+
+class GpcLike(Protocol):
+    """What localisation needs of a G-PC; stages.gpc.Gpc has it (a stage imports no other stage)."""
+
+    @property
+    def points(self) -> NDArray[np.float64]: ...  # (N, 3) field ENU
+
+    @property
+    def normals(self) -> NDArray[np.float64]: ...  # (N, 3) unit
+
+    def ground_height_at(self, xy: NDArray[np.float64]) -> NDArray[np.float64]: ...  # (M, 2) -> (M,)
+
+    def __len__(self) -> int: ...
+
+
+@dataclass(frozen=True, eq=False)
+class LpcResult:
+    """Answer of one localisation; a failed one (ok False) carries the reason and no trusted pose."""
+
+    ok: bool
+    T_map_local: NDArray[np.float64]  # (4, 4) local (odometry) frame -> G-PC frame (field ENU)
+    fitness: float  # inlier fraction of the L-PC within verify_distance_m
+    inlier_rmse: float  # metres
+    reason: str = ""
+    structure_fitness: float = math.nan  # inlier fraction of the structure points, NaN when too few
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def pose_error(T_est: NDArray[np.float64], T_true: NDArray[np.float64]) -> tuple[float, float]:
+    """Translation error (mm) of the local origin and rotation error (deg) of T_est (4, 4) against T_true (4, 4)."""
+    dt = float(np.linalg.norm(T_est[:3, 3] - T_true[:3, 3])) * 1000.0
+    dR = T_true[:3, :3].T @ T_est[:3, :3]
+    return dt, math.degrees(math.acos(float(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def _yaw(T: NDArray[np.float64]) -> float:
+    return math.atan2(float(T[1, 0]), float(T[0, 0]))
+
+
+def _crop(gpc: GpcLike, local_xyz: NDArray[np.float64], guess: NDArray[np.float64], grow: float) -> NDArray[np.int64]:
+    """Indices of the G-PC points inside the guessed L-PC footprint's xy box grown by `grow`."""
+    xy = (local_xyz @ guess[:3, :3].T + guess[:3, 3])[:, :2]
+    lo, hi = xy.min(axis=0) - grow, xy.max(axis=0) + grow
+    inside = np.all((gpc.points[:, :2] >= lo) & (gpc.points[:, :2] <= hi), axis=1)
+    return np.flatnonzero(inside)
+
+
+def _verify(
+    local_xyz: NDArray[np.float64], T: NDArray[np.float64], tree: cKDTree, normals: NDArray[np.float64], gpc: GpcLike,
+    config: LpcConfig,
+) -> tuple[float, float, float, int]:
+    """(fitness, inlier RMSE m, structure fitness or NaN, structure point count) of a pose.
+
+    Inliers have a map point within verify_distance_m; their residual is the
+    point-to-plane distance along the map normal (the point-to-point distance
+    would measure the G-PC's voxel spacing, not the fit).
+    """
+    p = local_xyz @ T[:3, :3].T + T[:3, 3]
+    d, j = tree.query(p, distance_upper_bound=config.verify_distance_m)
+    inl = np.isfinite(d)
+    q = tree.data[j[inl]]
+    res = np.abs(np.sum((p[inl] - q) * normals[j[inl]], axis=1))
+    rmse = float(np.sqrt(np.mean(res**2))) if inl.any() else math.inf
+    structure = p[:, 2] - gpc.ground_height_at(p[:, :2]) > config.structure_height_m
+    n_s = int(structure.sum())
+    s_fit = float(inl[structure].mean()) if n_s >= max(config.min_structure_points, 1) else math.nan
+    return float(inl.mean()), rmse, s_fit, n_s
+
+
+def _checks(
+    T: NDArray[np.float64], guess: NDArray[np.float64] | None, fit: float, rmse: float, s_fit: float, config: LpcConfig
+) -> list[str]:
+    """Why a refined pose fails verification (empty: it passes)."""
+    reasons: list[str] = []
+    if guess is not None:
+        shift = float(np.linalg.norm(T[:2, 3] - guess[:2, 3]))
+        dyaw = abs(math.degrees((_yaw(T) - _yaw(guess) + math.pi) % (2 * math.pi) - math.pi))
+        if shift > config.gate_radius_m or dyaw > config.gate_yaw_deg:
+            reasons.append(f"pose {shift:.2f} m / {dyaw:.1f} deg from the guess, outside the gate")
+    if fit < config.min_fitness:
+        reasons.append(f"fitness {fit:.2f} < {config.min_fitness}")
+    if not math.isnan(s_fit) and s_fit < config.min_structure_fitness:
+        reasons.append(f"structure fitness {s_fit:.2f} < {config.min_structure_fitness} (wrong row?)")
+    if rmse > config.max_rmse_m:
+        reasons.append(f"inlier rmse {rmse * 1000:.1f} mm > {config.max_rmse_m * 1000:.1f} mm")
+    return reasons
+
+
+def localize_lpc(
+    local_points: NDArray[np.float64], gpc: GpcLike, initial_guess: NDArray[np.float64] | None, config: LpcConfig
+) -> LpcResult:
+    """T_map_local of an L-PC (M, 3) in its local frame, against the G-PC; initial_guess (4, 4) or None."""
+    t0 = time.perf_counter()
+    pts = np.asarray(local_points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 10:
+        raise InputError(f"localize_lpc: expected an (M >= 10, 3) L-PC, got shape {pts.shape}")
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    o3d.utility.random.seed(config.seed)
+    local = cloud(pts).voxel_down_sample(config.voxel_m)
+    local.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=config.normal_radius_m, max_nn=30))
+    local_xyz = np.asarray(local.points)
+    guess = None if initial_guess is None else np.asarray(initial_guess, dtype=np.float64)
+    if guess is not None:
+        idx = _crop(gpc, local_xyz, guess, config.gate_radius_m + config.crop_margin_m)
+    else:
+        idx = np.arange(len(gpc))
+    identity = np.eye(4)
+    if len(idx) < 10:
+        return LpcResult(False, guess if guess is not None else identity, 0.0, math.inf, "no G-PC points around the guess")
+    target = cloud(gpc.points[idx], gpc.normals[idx])
+    local_f, target_f = features(local, config), features(target, config)
+    candidates: list[NDArray[np.float64]] = []
+    if guess is None:
+        candidates.append(global_ransac(local_f, target_f, config))
+    else:
+        gated = gated_ransac(local_f, target_f, guess, config)
+        candidates.extend([guess] if gated is None else [gated, guess])
+    t1 = time.perf_counter()
+    tree = cKDTree(gpc.points[idx])
+    best: tuple[tuple[float, float], NDArray[np.float64], float, float, float, int, list[str]] | None = None
+    for c in candidates:  # the first candidate that verifies wins; otherwise the best scoring one is reported
+        T = refine_icp(local, target, c, config)
+        fit, rmse, s_fit, n_s = _verify(local_xyz, T, tree, gpc.normals[idx], gpc, config)
+        reasons = _checks(T, guess, fit, rmse, s_fit, config)
+        score = (0.0 if math.isnan(s_fit) else s_fit, fit)
+        if best is None or not reasons or score > best[0]:
+            best = (score, T, fit, rmse, s_fit, n_s, reasons)
+        if not reasons:
+            break
+    assert best is not None
+    _, T, fit, rmse, s_fit, n_s, reasons = best
+    ok = not reasons
+    if ok and math.isnan(s_fit):
+        reasons.append(f"only {n_s} structure points: verified on the ground alone")
+    report = {
+        "n_local": int(len(pts)),
+        "n_local_down": int(len(local_xyz)),
+        "n_map": int(len(idx)),
+        "n_keypoints": [len(local_f[0].points), len(target_f[0].points)],
+        "n_candidates": len(candidates),
+        "used_guess": guess is not None,
+        "n_structure": n_s,
+        "timings_s": {"global": t1 - t0, "icp_verify": time.perf_counter() - t1},
+    }
+    return LpcResult(ok, T, fit, rmse, "; ".join(reasons), s_fit, report)

@@ -1,0 +1,104 @@
+"""Config of plant detection (stages.plants; seed 001 §2.2.2, §3.1)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class PlantsConfig(BaseModel):
+    """Clustering of the G-PC's non-ground points into plants and the measures of each plant."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    min_height_m: float = Field(
+        0.03,
+        ge=0,
+        description="Non-ground points lower than this above the ground model are ignored (soil clods, the ground "
+        "split's residue).",
+    )
+    cluster_eps_m: float = Field(
+        0.05,
+        gt=0,
+        description="DBSCAN (scikit-learn) neighbourhood radius on the points' xy: points closer than this chain into "
+        "one connected group; touching plants end up in one group and are split afterwards.",
+    )
+    cluster_min_samples: int = Field(5, ge=1, description="DBSCAN min_samples: core points need this many neighbours.")
+    min_plant_points: int = Field(30, ge=1, description="Groups (and final plants) with fewer points are dropped.")
+    min_plant_radius_m: float = Field(
+        0.04,
+        gt=0,
+        description="A plant's footprint must hold a disc of at least this radius (its distance-transform peak); "
+        "smaller groups are weeds or noise.",
+    )
+    footprint_cell_m: float = Field(
+        0.01, gt=0, description="Raster cell of a group's footprint (its points' xy), on which the plants are counted."
+    )
+    footprint_closing_m: float = Field(
+        0.04,
+        ge=0,
+        description="Radius of the binary closing that joins the footprint between sparse points (the far side of a "
+        "plant seen by a side-looking lidar) before its holes are filled.",
+    )
+    neck_ratio: float = Field(
+        0.8,
+        gt=0,
+        lt=1,
+        description="Two footprint peaks are one plant when the footprint between them stays at least this fraction "
+        "as wide (inscribed radius) as at the smaller peak; touching plants have a narrow neck.",
+    )
+    min_plant_spacing_m: float = Field(
+        0.12, gt=0, description="Footprint peaks closer than this are always the same plant (the sowing distance floor)."
+    )
+    split_method: Literal["power", "kmeans"] = Field(
+        "power",
+        description="How the points of touching plants are shared out once k is known: 'power' = power diagram of "
+        "the footprint's peak discs (radical axis), 'kmeans' = the seed's K-means started at the peaks.",
+    )
+    refine_iterations: int = Field(
+        1,
+        ge=0,
+        description="'power' split: rounds of re-measuring each plant's enclosing circle and re-assigning the points "
+        "by the power diagram of those circles.",
+    )
+    centre_method: Literal["circle", "centroid", "top"] = Field(
+        "circle",
+        description="Plant centre: 'circle' = centre of the minimum enclosing circle of the points' xy (unbiased by "
+        "one-sided sampling, see detect.py), 'centroid' = mean xy of the points (the seed's K-means centroid), "
+        "'top' = mean xy of the highest 10 % of the points.",
+    )
+    trim_points: int = Field(
+        8,
+        ge=0,
+        description="Enclosing circle: up to this many points on the circle are peeled off, the one whose removal "
+        "shrinks it most first (geometry.trimmed_enclosing_circle): robust to that many stray points.",
+    )
+    trim_m: float = Field(
+        0.0,
+        ge=0,
+        description="Peeling stops once removing the next point would shrink the circle by no more than this.",
+    )
+    height_core_fraction: float = Field(
+        0.75,
+        gt=0,
+        le=1,
+        description="The plant top is taken among the points within this fraction of R from the centre: the overlap "
+        "with a touching neighbour lies outside it, and the neighbour's edge may be taller.",
+    )
+    top_quantile: float = Field(
+        0.995, gt=0.5, le=1, description="Plant top = this quantile of its points' z (robust to a stray point)."
+    )
+    radius_quantile: float = Field(
+        1.0,
+        gt=0.5,
+        le=1,
+        description="Radius = this quantile of the points' horizontal distance to the centre (1.0: the enveloping "
+        "cylinder of the seed, the maximum).",
+    )
+    row_gap_m: float = Field(
+        0.25,
+        gt=0,
+        description="Ordering: plant centres whose across-row coordinates are separated by a gap wider than this lie "
+        "in different rows.",
+    )

@@ -1,0 +1,117 @@
+"""Plants of the synthetic field: 60 plants in 4 rows, 16 touching pairs, sampled from one side per row."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import farm_field as ff
+import numpy as np
+from scipy.spatial import cKDTree
+
+from stages.gpc import Gpc
+from stages.plants import Plant, PlantsConfig, detect_plants, evaluate_plants, match_plants
+
+MATCH_RADIUS_M = 0.10
+
+
+_CACHE: dict[str, tuple[tuple[Plant, ...], dict[str, Any]]] = {}
+
+
+def _detect(gpc: Gpc, **kw: object) -> tuple[Plant, ...]:
+    return _detect_report(gpc, **kw)[0]
+
+
+def _detect_report(gpc: Gpc, **kw: object) -> tuple[tuple[Plant, ...], dict[str, Any]]:
+    """detect_plants once per distinct config (the G-PC fixture is one per session)."""
+    config = PlantsConfig(**kw)  # type: ignore[arg-type]
+    key = config.model_dump_json()
+    if key not in _CACHE:
+        report: dict[str, Any] = {}
+        _CACHE[key] = (tuple(detect_plants(gpc, config, report)), report)
+    return _CACHE[key]
+
+
+def test_detects_every_plant_with_touching_pairs_separate(gpc: Gpc, field: ff.Field) -> None:
+    plants, report = _detect_report(gpc)
+    m = evaluate_plants(plants, field.truth, MATCH_RADIUS_M)
+    print(f"\n{report}\n" + ", ".join(f"{k} {v:.4g}" for k, v in m.items()))
+    assert m["plant_f1"] >= 0.995
+    assert m["centre_error_median_cm"] <= 1.0
+    assert m["radius_error_median_cm"] <= 2.0
+    assert m["height_error_median_cm"] <= 2.0
+    pairs = {j: i for i, j, _ in match_plants(plants, field.truth, MATCH_RADIUS_M)}
+    for a, b in field.touching:  # each touching plant has its own detection
+        assert a in pairs and b in pairs and pairs[a] != pairs[b]
+    assert report["n_groups_split"] >= len(field.touching) // 2
+
+
+def test_circle_centre_is_unbiased_where_the_centroid_leans_to_the_sensor(gpc: Gpc, field: ff.Field) -> None:
+    across = np.array([-np.sin(np.radians(ff.YAW_DEG)), np.cos(np.radians(ff.YAW_DEG))])  # sensors on the -across side
+    lines = []
+    lean: dict[str, float] = {}
+    errors: dict[str, float] = {}
+    for method in ("circle", "centroid", "top"):
+        plants = _detect(gpc, centre_method=method)
+        pairs = match_plants(plants, field.truth, MATCH_RADIUS_M)
+        off = np.array([[plants[i].x - field.truth[j].x, plants[i].y - field.truth[j].y] for i, j, _ in pairs])
+        lean[method] = float(np.mean(off @ across)) * 100
+        errors[method] = float(np.median(np.linalg.norm(off, axis=1))) * 100
+        lines.append(f"{method:8s}: median centre error {errors[method]:.2f} cm, mean lean across {lean[method]:+.2f} cm")
+    print("\n" + "\n".join(lines))
+    assert lean["centroid"] < -1.0  # the denser near side pulls the centroid towards the sensor
+    assert abs(lean["circle"]) < 0.3
+    assert errors["circle"] < errors["centroid"] / 3
+
+
+def test_power_split_beats_the_seeds_kmeans_on_touching_plants(gpc: Gpc, field: ff.Field) -> None:
+    out = {}
+    for method in ("power", "kmeans"):
+        m = evaluate_plants(list(_detect(gpc, split_method=method)), field.truth, MATCH_RADIUS_M)
+        out[method] = m
+        print(f"\n{method}: f1 {m['plant_f1']:.3f}, centre max {m['centre_error_max_cm']:.2f} cm,"
+              f" radius max {m['radius_error_max_cm']:.2f} cm, height max {m['height_error_max_cm']:.2f} cm")
+    assert out["power"]["radius_error_max_cm"] < out["kmeans"]["radius_error_max_cm"]
+
+
+def test_cone_envelope(gpc: Gpc, field: ff.Field, survey: ff.Pass) -> None:
+    plants = _detect(gpc)
+    _, nearest = cKDTree(survey.points).query(gpc.points)
+    kind = survey.kind[nearest]
+    checked = 0
+    for i, j, _ in match_plants(plants, field.truth, MATCH_RADIUS_M):
+        spec, cone = field.plants[j], plants[i].cone
+        assert 0.0 <= cone.base_radius_m <= cone.top_radius_m == plants[i].radius_m
+        if spec.shape != "cone":  # domes and ellipsoids are widest low down: the cylinder itself
+            assert abs(cone.base_radius_m - spec.radius) < 0.01 and cone.inclination_deg < 2.5
+            continue
+        own = gpc.points[kind == j]
+        side = (own[:, 2] - plants[i].z_ground) / plants[i].height_m < 0.6
+        if side.sum() < 40:  # the side under the overhang was not seen: the envelope stays the cylinder
+            assert cone.base_radius_m == cone.top_radius_m
+            continue
+        # the cone's side line extended from the canopy bottom down to the ground
+        expected = spec.base_radius - (spec.radius - spec.base_radius) * spec.lift / spec.shape_height
+        assert abs(cone.base_radius_m - expected) < 0.02, (j, cone, expected)
+        assert cone.apex_depth_m > 0
+        checked += 1
+    assert checked >= 4
+
+
+def test_row_order_and_ids(gpc: Gpc, field: ff.Field) -> None:
+    plants = _detect(gpc)
+    assert [p.plant_id for p in plants] == [f"p{k:04d}" for k in range(1, len(plants) + 1)]
+    assert sorted({p.row for p in plants}) == [0, 1, 2, 3]
+    along = np.array([np.cos(np.radians(ff.YAW_DEG)), np.sin(np.radians(ff.YAW_DEG))])
+    for row in range(4):
+        s = [np.dot([p.x, p.y], along) for p in plants if p.row == row]
+        assert np.all(np.diff(s) > 0) and len(s) == ff.PLANTS_PER_ROW
+    # the truth is generated row by row along u: the same order
+    pairs = sorted(match_plants(list(plants), field.truth, MATCH_RADIUS_M))
+    assert [j for _, j, _ in pairs] == list(range(len(field.truth)))
+
+
+def test_no_points_no_plants(gpc: Gpc) -> None:
+    bare = Gpc(gpc.points, gpc.normals, np.ones(len(gpc), dtype=bool), gpc.ground)
+    report: dict[str, object] = {}
+    assert detect_plants(bare, PlantsConfig(), report) == []
+    assert report["n_plants"] == 0
