@@ -28,6 +28,7 @@ from stages.ingest.config import IngestConfig
 from stages.keyframes.config import KeyframesConfig
 from stages.sfm.config import SfmConfig
 from stages.simulate.config import SimulateConfig
+from stages.trajectory.config import TrajectoryConfig
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 CONFIG_DIR = PROJECT_ROOT / "configs"
@@ -56,6 +57,10 @@ class FarmmapConfig(BaseModel):
     )
     grid: GridConfig = Field(
         default_factory=GridConfig, description="The mn-scaled mesh occupancy grid, directions and routes (stages.grid)."
+    )
+    trajectory: TrajectoryConfig = Field(
+        default_factory=TrajectoryConfig,
+        description="Lidar trajectory: kiss-icp odometry, pushbroom assembly, gtsam fusion (stages.trajectory).",
     )
     gpc: GpcConfig = Field(
         default_factory=GpcConfig, description="The general point cloud G-PC: downsampling, outliers, ground, normals (stages.gpc)."

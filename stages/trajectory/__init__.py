@@ -1,0 +1,25 @@
+"""The lidar trajectory (issue 4): kiss-icp odometry with degeneracy, deskew, pushbroom assembly, gtsam fusion.
+
+Pure stage functions over typed inputs and one config (TrajectoryConfig):
+- deskew.deskew / sweep_motion: constant-velocity motion compensation of a sweep;
+- odometry.kiss_icp_odometry: kiss-icp through its Python API, streaming, with the
+  conditioning of each registration (degeneracy.py) and with_disagreement against wheel odometry/GNSS;
+- pushbroom.assemble_pushbroom: 2-D scans placed by the trajectory, streamed in chunks (seed 001 §2.3);
+- fusion.fuse_trajectory: lidar + wheel odometry + GNSS in a robust gtsam pose graph, field ENU;
+- g2o.write_g2o / read_g2o / optimise_pose_graph.
+"""
+
+from stages.trajectory import se3
+from stages.trajectory.config import TrajectoryConfig, kiss_config
+from stages.trajectory.deskew import deskew, sweep_motion
+from stages.trajectory.fusion import FusedTrajectory, fuse_trajectory
+from stages.trajectory.g2o import optimise_pose_graph, read_g2o, write_g2o
+from stages.trajectory.inputs import GnssEnu, gnss_enu
+from stages.trajectory.odometry import OdometryResult, kiss_icp_odometry, with_disagreement
+from stages.trajectory.pushbroom import PushbroomReport, assemble_pushbroom
+
+__all__ = [
+    "FusedTrajectory", "GnssEnu", "OdometryResult", "PushbroomReport", "TrajectoryConfig", "assemble_pushbroom",
+    "deskew", "fuse_trajectory", "gnss_enu", "kiss_config", "kiss_icp_odometry", "optimise_pose_graph", "read_g2o",
+    "se3", "sweep_motion", "with_disagreement", "write_g2o",
+]

@@ -1,0 +1,274 @@
+"""Config of the lidar trajectory stage (stages.trajectory).
+
+kiss-icp's own options are passed through untouched under `kiss_icp`
+(CONVENTIONS.md §8) and validated by building `kiss_icp.config.KISSConfig`
+from them; only what kiss-icp has no notion of (degeneracy, fusion,
+pushbroom assembly) is declared here.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from kiss_icp.config import KISSConfig
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic_settings import PydanticBaseSettingsSource
+
+from pipeline.errors import ConfigError
+
+Kernel = Literal["cauchy", "huber", "tukey", "none"]
+
+
+class _KissConfigFromDict(KISSConfig):
+    """KISSConfig built from the given dict only: kiss-icp's `KISS_ICP_*` environment variables are not read,
+    so a run is reproducible from the resolved config alone."""
+
+    @classmethod
+    def settings_customise_sources(cls, settings_cls: type, init_settings: PydanticBaseSettingsSource,
+                                   **_: PydanticBaseSettingsSource) -> tuple[PydanticBaseSettingsSource, ...]:
+        return (init_settings,)
+
+
+def _unknown_keys(data: dict[str, Any], model: type[BaseModel], prefix: str = "") -> list[str]:
+    """Dotted keys of data that model (and its nested models) does not declare; pydantic ignores them silently."""
+    out: list[str] = []
+    for key, value in data.items():
+        info = model.model_fields.get(key)
+        if info is None:
+            out.append(prefix + str(key))
+            continue
+        sub = info.annotation
+        if isinstance(value, dict) and isinstance(sub, type) and issubclass(sub, BaseModel):
+            out.extend(_unknown_keys(value, sub, f"{prefix}{key}."))
+    return out
+
+
+def kiss_config(options: dict[str, Any]) -> KISSConfig:
+    """kiss-icp's KISSConfig from the pass-through options, with the defaults kiss-icp's `load_config` derives.
+
+    Raises ConfigError naming the key for an unknown key or a bad value.
+    """
+    unknown = _unknown_keys(options, KISSConfig)
+    if unknown:
+        known = ", ".join(f"{k}.{f}" for k, v in KISSConfig.model_fields.items() if isinstance(v.annotation, type)
+                          and issubclass(v.annotation, BaseModel) for f in v.annotation.model_fields)
+        raise ConfigError(f"trajectory.kiss_icp: unknown kiss-icp key {unknown[0]!r} (kiss-icp 1.3 knows: {known})")
+    try:
+        cfg = _KissConfigFromDict(**options)
+    except ValidationError as exc:  # name the first key
+        errs = exc.errors()
+        loc = ".".join(str(p) for p in errs[0]["loc"])
+        raise ConfigError(f"trajectory.kiss_icp.{loc}: {errs[0]['msg']}") from None
+    if cfg.data.max_range <= cfg.data.min_range:  # kiss-icp's load_config only warns and resets min_range
+        raise ConfigError(f"trajectory.kiss_icp.data: max_range {cfg.data.max_range} <= min_range {cfg.data.min_range}")
+    if cfg.mapping.voxel_size is None:  # kiss-icp's load_config: one hundredth of the range
+        cfg.mapping.voxel_size = float(cfg.data.max_range / 100.0)
+    return cfg
+
+
+class DegeneracyConfig(BaseModel):
+    """Detection of degenerate lidar registrations (ARCHITECTURE.md "Hard cases": flat ground)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    max_points: int = Field(
+        1500, ge=50,
+        description="Registered (source) points sampled per frame for the point-to-plane Hessian.",
+    )
+    map_radius_m: float = Field(
+        25.0, gt=0,
+        description="Only local-map points this close to the sensor are searched for planes (bounds the cost per "
+                    "frame).",
+    )
+    neighbours: int = Field(
+        12, ge=5,
+        description="Local-map points whose principal axes give the plane normal at a source point.",
+    )
+    max_neighbour_distance_m: float = Field(
+        1.0, gt=0,
+        description="A source point whose k-th map neighbour is farther than this has no reliable plane and is "
+                    "left out.",
+    )
+    coarse_voxel_m: float = Field(
+        0.5, gt=0,
+        description="Voxel of the thinned map whose neighbourhoods span the rings where the fine one is a line.",
+    )
+    min_planarity: float = Field(
+        0.05, ge=0, lt=1,
+        description="A neighbourhood whose middle/largest spread eigenvalue is below this is a line (a ring), has"
+                    " no normal and is left out.",
+    )
+    min_translation_ratio: float = Field(
+        0.02, gt=0, lt=1,
+        description="Degenerate when the smallest/largest eigenvalue of the translation block of J^T J (sum of n "
+                    "n^T) falls below this.",
+    )
+    min_rotation_ratio: float = Field(
+        0.005, gt=0, lt=1,
+        description="Degenerate when the smallest/largest eigenvalue of the rotation block (sum of (p x n)(p x "
+                    "n)^T) falls below this.",
+    )
+    window_s: float = Field(
+        1.0, gt=0,
+        description="Window over which lidar and wheel odometry / GNSS travel are compared.",
+    )
+    disagreement_m: float = Field(
+        0.10, gt=0,
+        description="Lidar and reference travel over the window differing by more than this (plus the relative "
+                    "part) flag disagreement.",
+    )
+    disagreement_rel: float = Field(
+        0.25, ge=0,
+        description="Part of the reference travel added to disagreement_m as tolerance.",
+    )
+    disagreement_rad: float = Field(
+        0.05, gt=0,
+        description="Lidar and reference heading changes over the window differing by more than this flag "
+                    "disagreement.",
+    )
+
+
+class FusionConfig(BaseModel):
+    """The gtsam pose graph fusing lidar odometry, wheel odometry and GNSS (noise models, kernels, solver)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    lidar_sigma_m: float = Field(
+        0.005, gt=0,
+        description="1-sigma translation error of a lidar odometry increment between two keys.",
+    )
+    lidar_sigma_rad: float = Field(
+        0.001, gt=0,
+        description="1-sigma rotation error of a lidar odometry increment between two keys.",
+    )
+    degenerate_sigma_m: float = Field(
+        10.0, gt=0,
+        description="Sigma along a degenerate translation direction: the increment says nothing there.",
+    )
+    degenerate_sigma_rad: float = Field(1.0, gt=0, description="Sigma about a degenerate rotation axis.")
+    wheel_sigma_per_m: float = Field(
+        0.02, gt=0,
+        description="Wheel odometry translation sigma per metre travelled (slip).",
+    )
+    wheel_sigma_min_m: float = Field(
+        0.002, gt=0,
+        description="Floor of the wheel odometry translation sigma per key interval.",
+    )
+    wheel_yaw_sigma_per_m: float = Field(
+        0.01, gt=0,
+        description="Wheel odometry heading sigma per metre travelled, radians.",
+    )
+    wheel_yaw_sigma_min_rad: float = Field(
+        0.001, gt=0,
+        description="Floor of the wheel odometry heading sigma per key interval.",
+    )
+    wheel_sigma_z_m: float = Field(
+        0.05, gt=0,
+        description="Loose sigma of z per key interval of the planar wheel odometry lifted to 3-D.",
+    )
+    wheel_sigma_roll_pitch_rad: float = Field(
+        0.02, gt=0,
+        description="Loose sigma of roll and pitch per key interval of the planar wheel odometry lifted to 3-D.",
+    )
+    gnss_sigma_m: float = Field(2.0, gt=0, description="Horizontal 1-sigma of a fix whose accuracy is unknown.")
+    gnss_vertical_factor: float = Field(2.0, gt=0, description="Vertical sigma as a multiple of the horizontal one.")
+    gnss_max_dt_s: float = Field(
+        0.5, gt=0,
+        description="A fix is attached to the nearest key within this time; farther fixes are dropped.",
+    )
+    gnss_kernel: Kernel = Field(
+        "cauchy",
+        description="Robust kernel on GNSS factors (jumps at re-acquisition, multipath).",
+    )
+    gnss_kernel_k: float = Field(3.0, gt=0, description="Kernel width in sigmas of the GNSS kernel.")
+    gnss_outlier_sigmas: float = Field(
+        4.0, gt=0,
+        description="A fix whose final residual exceeds this many sigmas is counted as rejected in the report.",
+    )
+    odometry_kernel: Kernel = Field(
+        "huber",
+        description="Robust kernel on lidar and wheel odometry factors (wrong matches, slip).",
+    )
+    odometry_kernel_k: float = Field(1.345, gt=0, description="Kernel width in sigmas of the odometry kernel.")
+    prior_sigma_m: float = Field(
+        0.1, gt=0,
+        description="Sigma of the first key's position when there is no GNSS (the odometry frame is then the "
+                    "world).",
+    )
+    prior_yaw_sigma_rad: float = Field(
+        0.01, gt=0,
+        description="Sigma of the first key's heading when there is no GNSS (with GNSS the heading is free).",
+    )
+    prior_roll_pitch_sigma_rad: float = Field(
+        0.1, gt=0,
+        description="Sigma of the first key's roll and pitch about level.",
+    )
+    max_iterations: int = Field(
+        100, ge=1,
+        description="Levenberg-Marquardt iterations at most (gtsam LevenbergMarquardtParams).",
+    )
+    relative_error_tol: float = Field(
+        1e-7, gt=0,
+        description="Levenberg-Marquardt relative error decrease that stops it.",
+    )
+    marginal_keys: int = Field(
+        50, ge=0,
+        description="Keys (evenly spread) whose gtsam marginal covariance is summarised in the report; 0 skips "
+                    "Marginals.",
+    )
+
+
+class PushbroomConfig(BaseModel):
+    """Assembly of 2-D scans into a cloud by the platform trajectory (seed 001 §2.3, three SICK scanners)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    chunk_points: int = Field(
+        200_000, ge=1000,
+        description="Points per yielded chunk: the assembled cloud is streamed.",
+    )
+    min_range_m: float = Field(0.05, ge=0, description="Returns nearer than this (the platform itself) are dropped.")
+    max_range_m: float = Field(
+        20.0, gt=0,
+        description="Returns farther than this are dropped (a SICK LMS111 reaches 20 m).",
+    )
+    tolerance_s: float = Field(
+        0.0, ge=0,
+        description="Points up to this long before/after the trajectory use its end twist; later ones are "
+                    "dropped.",
+    )
+
+
+class TrajectoryConfig(BaseModel):
+    """The lidar trajectory: kiss-icp odometry, degeneracy, fusion with wheel odometry and GNSS, pushbroom assembly."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    kiss_icp: dict[str, Any] = Field(
+        default_factory=dict,
+        description="kiss-icp 1.3 KISSConfig options passed through (data, mapping, registration, "
+                    "adaptive_threshold); validated by building KISSConfig; mapping.voxel_size defaults to "
+                    "data.max_range / 100 as in kiss-icp.",
+    )
+    deskew: Literal["kiss_icp", "farmmap", "none"] = Field(
+        "kiss_icp",
+        description="kiss_icp: kiss-icp deskews with its last delta (exact when the sweep span is the frame "
+                    "period); farmmap: deskew.deskew with the velocity of the last delta over its elapsed time "
+                    "(decimated streams); both reference the sweep's last firing time, where the pose is stamped; "
+                    "none: points as fired, pose at the sweep time.",
+    )
+    degeneracy: DegeneracyConfig = Field(
+        default_factory=DegeneracyConfig,
+        description="Degenerate registration detection.",
+    )
+    fusion: FusionConfig = Field(default_factory=FusionConfig, description="The gtsam fusion graph.")
+    pushbroom: PushbroomConfig = Field(default_factory=PushbroomConfig, description="2-D pushbroom assembly.")
+
+    @field_validator("kiss_icp")
+    @classmethod
+    def _kiss_icp_is_kiss_config(cls, value: dict[str, Any]) -> dict[str, Any]:
+        try:
+            kiss_config(value)
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        return value

@@ -1,0 +1,251 @@
+"""Fusion of lidar odometry, wheel odometry and GNSS in a gtsam pose graph, in field ENU.
+
+ARCHITECTURE.md "Hard cases": degenerate lidar odometry (flat ground) and
+GNSS jumps/dropouts. One Pose3 per key time (integer keys 0..M-1, so the
+graph can be written as g2o); gtsam's Pose3 tangent is [rotation, translation]:
+- lidar odometry: BetweenFactorPose3 per key interval; the sensor-frame
+  covariance is inflated along the directions the registration did not
+  constrain (degeneracy.weak_axes), and in the horizontal and the heading where it
+  disagreed with a reference, then moved to base_link with Pose3.AdjointMap;
+- wheel odometry: BetweenFactorPose3 of the planar increment lifted to 3-D,
+  z/roll/pitch loosely constrained, sigma growing with distance;
+- GNSS: GPSFactor (GPSFactorArm with the antenna lever arm from rig.yaml) on
+  the nearest key, the fix moved by the initial guess's motion over the gap;
+- robust kernels via gtsam.noiseModel.Robust.Create (Cauchy/Huber/Tukey).
+Solved with gtsam.LevenbergMarquardtOptimizer; gtsam.Marginals summarises the
+uncertainty. The odometry frame is aligned to ENU by the GNSS factors (the
+initial guess by a robust 2-D fit).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.errors import InputError
+from pipeline.types import Odometry, Trajectory
+from stages.trajectory import se3
+from stages.trajectory.config import FusionConfig, TrajectoryConfig
+from stages.trajectory.degeneracy import weak_axes
+from stages.trajectory.inputs import GnssEnu, align_2d, robust
+from stages.trajectory.odometry import OdometryResult
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class FusedTrajectory:
+    """Fused poses of base_link in field ENU at the key times, with the graph that made them."""
+
+    t: F64  # (M,)
+    T_world_base: F64  # (M, 4, 4)
+    report: dict[str, Any] = field(default_factory=dict)
+    graph: gtsam.NonlinearFactorGraph | None = None
+    values: gtsam.Values | None = None
+
+    def at(self, t: F64, tolerance_s: float = 0.0) -> F64:
+        """Poses (K, 4, 4) at any times t (K,) within the keys (SE(3) interpolation)."""
+        return se3.interpolate(self.t, self.T_world_base, t, tolerance_s=tolerance_s)
+
+    def as_trajectory(self) -> Trajectory:
+        return Trajectory(t=self.t.copy(), T_world_base=self.T_world_base.copy())
+
+
+def _noise(cov_or_sigmas: F64, kernel: str, k: float) -> gtsam.noiseModel.Base:
+    base = (gtsam.noiseModel.Diagonal.Sigmas(cov_or_sigmas) if cov_or_sigmas.ndim == 1
+            else gtsam.noiseModel.Gaussian.Covariance(cov_or_sigmas))
+    return robust(base, kernel, k)
+
+
+def _bracket(t: F64, t_keys: F64) -> NDArray[np.bool_]:
+    """Key intervals (M-1,) that lie inside the time span of t."""
+    return (t_keys[:-1] >= t[0] - 1e-9) & (t_keys[1:] <= t[-1] + 1e-9)
+
+
+def _lidar_factors(lidar: OdometryResult, T_base_lidar: F64, t_keys: F64, cfg: TrajectoryConfig,
+                   ) -> list[tuple[int, F64, F64, bool]]:
+    """(interval index, T_rel base (4, 4), covariance (6, 6) gtsam order, inflated) per key interval covered."""
+    f, d = cfg.fusion, cfg.degeneracy
+    T_ob = lidar.T_odom_base(T_base_lidar)
+    use = _bracket(lidar.t, t_keys)
+    idx = np.flatnonzero(use)
+    if not idx.size:
+        return []
+    A = se3.interpolate(lidar.t, T_ob, t_keys[idx], tolerance_s=1e-9)
+    B = se3.interpolate(lidar.t, T_ob, t_keys[idx + 1], tolerance_s=1e-9)
+    Ad = gtsam.Pose3(T_base_lidar).AdjointMap()
+    frame_of = np.searchsorted(lidar.t, t_keys[idx + 1], side="left").clip(0, len(lidar) - 1)
+    out = []
+    R_sb = T_base_lidar[:3, :3].T  # base_link axes in the sensor frame
+    for j, i in enumerate(idx):
+        cov = np.diag([f.lidar_sigma_rad**2] * 3 + [f.lidar_sigma_m**2] * 3)  # sensor frame, [w, v]
+        k = frame_of[j]  # the frame that ends this interval carries its registration
+        weak_r = list(weak_axes(lidar.eig_rotation[k], lidar.axes_rotation[k], d.min_rotation_ratio))
+        weak_t = list(weak_axes(lidar.eig_translation[k], lidar.axes_translation[k], d.min_translation_ratio))
+        if not lidar.degenerate[k]:
+            weak_r, weak_t = [], []
+        if lidar.disagreement is not None and lidar.disagreement[k]:  # travel / turn wrong: horizontal and heading
+            weak_t += [R_sb[:, 0], R_sb[:, 1]]
+            weak_r += [R_sb[:, 2]]
+        for v in weak_r:
+            cov[:3, :3] += (f.degenerate_sigma_rad**2 - f.lidar_sigma_rad**2) * np.outer(v, v)
+        for v in weak_t:
+            cov[3:, 3:] += (f.degenerate_sigma_m**2 - f.lidar_sigma_m**2) * np.outer(v, v)
+        inflated = bool(weak_r or weak_t)
+        out.append((int(i), se3.inv(A[j]) @ B[j], Ad @ cov @ Ad.T, inflated))
+    return out
+
+
+def _wheel_factors(wheel: Odometry, t_keys: F64, f: FusionConfig) -> list[tuple[int, F64, F64]]:
+    """(interval index, T_rel (4, 4), sigmas (6,) gtsam order) of the planar wheel odometry per key interval."""
+    T = se3.pose2(wheel.x, wheel.y, wheel.yaw)
+    idx = np.flatnonzero(_bracket(wheel.t, t_keys))
+    if not idx.size:
+        return []
+    A = se3.interpolate(wheel.t, T, t_keys[idx], tolerance_s=1e-9)
+    B = se3.interpolate(wheel.t, T, t_keys[idx + 1], tolerance_s=1e-9)
+    rel = se3.inv(A) @ B
+    dist = np.linalg.norm(rel[:, :2, 3], axis=1)
+    out = []
+    for j, i in enumerate(idx):
+        s_xy = max(f.wheel_sigma_per_m * dist[j], f.wheel_sigma_min_m)
+        s_yaw = max(f.wheel_yaw_sigma_per_m * dist[j], f.wheel_yaw_sigma_min_rad)
+        rp = f.wheel_sigma_roll_pitch_rad
+        out.append((int(i), rel[j], np.array([rp, rp, s_yaw, s_xy, s_xy, f.wheel_sigma_z_m])))
+    return out
+
+
+def _initial(t_keys: F64, lidar_f: list, wheel_f: list, gnss: GnssEnu | None, lever: F64) -> tuple[F64, dict[str, Any]]:
+    """Initial poses (M, 4, 4): the chain of increments (lidar where trusted, else wheel), aligned to GNSS."""
+    rel = [np.eye(4) for _ in range(len(t_keys) - 1)]
+    for i, T, _ in wheel_f:
+        rel[i] = T
+    for i, T, _, inflated in lidar_f:
+        if not inflated:
+            rel[i] = T
+    chain = [np.eye(4)]
+    for T in rel:
+        chain.append(chain[-1] @ T)
+    poses = np.stack(chain)
+    info: dict[str, Any] = {"aligned_to_gnss": False}
+    if gnss is not None and len(gnss.t):
+        p = se3.interpolate(t_keys, poses, np.clip(gnss.t, t_keys[0], t_keys[-1]))
+        ant = se3.transform(p, np.broadcast_to(lever, (len(p), 3)).copy())
+        T_align, n_in = align_2d(ant, gnss.xyz, gnss.sigma[:, 0])
+        poses = T_align[None] @ poses
+        info = {"aligned_to_gnss": True, "alignment_inliers": n_in}
+    return poses, info
+
+
+def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryResult | None = None,
+                    T_base_lidar: F64 | None = None, wheel: Odometry | None = None, gnss: GnssEnu | None = None,
+                    gnss_lever_arm: F64 | None = None) -> FusedTrajectory:
+    """Fused base_link trajectory in ENU at t_keys (M,) (e.g. the lidar sweep times, or decimated odometry times).
+
+    lidar + T_base_lidar (4, 4): kiss_icp_odometry's result and the lidar mount.
+    wheel: planar wheel odometry in its own frame. gnss: fixes in ENU (inputs.gnss_enu).
+    gnss_lever_arm (3,): antenna position in base_link (rig.yaml), default the origin.
+    Without GNSS the world is the odometry frame at the first key.
+    """
+    f = config.fusion
+    t_keys = np.asarray(t_keys, dtype=np.float64)
+    if t_keys.ndim != 1 or t_keys.shape[0] < 2 or np.any(np.diff(t_keys) <= 0):
+        raise InputError("fuse_trajectory: t_keys must be (M,), M >= 2, strictly increasing")
+    if lidar is not None and T_base_lidar is None:
+        raise InputError("fuse_trajectory: lidar odometry needs T_base_lidar (the lidar mount of rig.yaml)")
+    lever = np.zeros(3) if gnss_lever_arm is None else np.asarray(gnss_lever_arm, dtype=np.float64)
+    t0 = time.perf_counter()
+    lidar_f = (_lidar_factors(lidar, T_base_lidar, t_keys, config)
+               if lidar is not None and T_base_lidar is not None else [])
+    wheel_f = _wheel_factors(wheel, t_keys, f) if wheel is not None else []
+    gnss = gnss if gnss is not None and len(gnss) else None
+    init, init_info = _initial(t_keys, lidar_f, wheel_f, gnss, lever)
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for i, T in enumerate(init):
+        values.insert(i, gtsam.Pose3(T))
+    for i, T, cov, _ in lidar_f:
+        noise = _noise(cov, f.odometry_kernel, f.odometry_kernel_k)
+        graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(T), noise))
+    for i, T, sig in wheel_f:
+        graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(T), _noise(sig, f.odometry_kernel, f.odometry_kernel_k)))
+    rp = f.prior_roll_pitch_sigma_rad
+    # With GNSS the fixes place the graph in ENU and the prior only levels it; without, it anchors the odometry frame.
+    prior = [rp, rp, np.pi] + [1e3] * 3 if gnss is not None else [rp, rp, f.prior_yaw_sigma_rad] + [f.prior_sigma_m] * 3
+    graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(init[0]), gtsam.noiseModel.Diagonal.Sigmas(np.array(prior))))
+    gnss_key = _gnss_factors(graph, gnss, t_keys, init, lever, f) if gnss is not None else np.zeros(0, np.int64)
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(f.max_iterations)
+    params.setRelativeErrorTol(f.relative_error_tol)
+    err0 = graph.error(values)
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    result = opt.optimize()
+    poses = np.stack([result.atPose3(i).matrix() for i in range(len(t_keys))])
+    report: dict[str, Any] = {
+        "n_keys": len(t_keys), "n_lidar_factors": len(lidar_f), "n_lidar_inflated": sum(x[3] for x in lidar_f),
+        "n_wheel_factors": len(wheel_f), **init_info,
+        "error_initial": float(err0), "error_final": float(graph.error(result)), "iterations": int(opt.iterations()),
+    }
+    if gnss is not None:
+        report.update(_gnss_summary(poses, gnss, gnss_key, lever, f))
+    if f.marginal_keys:
+        report.update(_marginals(graph, result, len(t_keys), f.marginal_keys))
+    report["elapsed_s"] = round(time.perf_counter() - t0, 3)
+    return FusedTrajectory(t_keys.copy(), poses, report, graph, result)
+
+
+def _gnss_factors(graph: gtsam.NonlinearFactorGraph, gnss: GnssEnu, t_keys: F64, init: F64, lever: F64,
+                  f: FusionConfig) -> NDArray[np.int64]:
+    """Add one GPS factor per fix on its nearest key (within gnss_max_dt_s); the key of each fix (N,), -1 if none.
+
+    The fix is moved by the antenna's motion between the fix time and the key time along the initial guess,
+    so the key grid's spacing does not become a position error (0.1 s at 1 m/s would be 10 cm).
+    """
+    k = np.clip(np.searchsorted(t_keys, gnss.t), 1, len(t_keys) - 1)
+    k = np.where(np.abs(gnss.t - t_keys[k - 1]) <= np.abs(gnss.t - t_keys[k]), k - 1, k)
+    key = np.where(np.abs(gnss.t - t_keys[k]) <= f.gnss_max_dt_s, k, -1).astype(np.int64)
+    inside = (gnss.t >= t_keys[0]) & (gnss.t <= t_keys[-1])
+    arm = np.broadcast_to(lever, gnss.xyz.shape).copy()
+    ant_fix = se3.transform(se3.interpolate(t_keys, init, np.clip(gnss.t, t_keys[0], t_keys[-1])), arm)
+    shift = np.where(inside[:, None], ant_fix - se3.transform(init[np.maximum(key, 0)], arm), 0.0)
+    for j in np.flatnonzero(key >= 0):
+        z = gnss.xyz[j] - shift[j]
+        noise = _noise(gnss.sigma[j], f.gnss_kernel, f.gnss_kernel_k)
+        graph.add(gtsam.GPSFactorArm(int(key[j]), z, lever, noise) if np.any(lever)
+                  else gtsam.GPSFactor(int(key[j]), z, noise))
+    return key
+
+
+def _gnss_summary(poses: F64, gnss: GnssEnu, key: NDArray[np.int64], lever: F64, f: FusionConfig) -> dict[str, Any]:
+    """Residuals of the fixes used: RMS horizontal (all and inliers) and how many the kernel rejected."""
+    used = key >= 0
+    ant = se3.transform(poses[key[used]], np.broadcast_to(lever, (int(used.sum()), 3)).copy())
+    r = gnss.xyz[used] - ant
+    rh = np.linalg.norm(r[:, :2], axis=1)
+    out_ = np.linalg.norm(r / gnss.sigma[used], axis=1) > f.gnss_outlier_sigmas
+    rms = lambda x: float(np.sqrt(np.mean(x**2))) if x.size else float("nan")  # noqa: E731
+    return {"n_gnss": int(used.sum()), "n_gnss_dropped": int((~used).sum()), "n_gnss_rejected": int(out_.sum()),
+            "gnss_rms_residual_m": rms(rh), "gnss_rms_residual_inliers_m": rms(rh[~out_]),
+            "gnss_rms_residual_up_m": rms(r[~out_, 2])}
+
+
+def _marginals(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, n: int, n_keys: int) -> dict[str, Any]:
+    """1-sigma horizontal position and yaw of evenly spread keys (gtsam.Marginals, base_link frame)."""
+    try:
+        m = gtsam.Marginals(graph, values)
+    except RuntimeError as exc:  # an under-constrained graph: say so instead of failing the run
+        return {"marginals_error": str(exc).splitlines()[0]}
+    keys = np.unique(np.linspace(0, n - 1, min(n, n_keys)).astype(int))
+    sig_h, sig_yaw = [], []
+    for k in keys:
+        C = m.marginalCovariance(int(k))  # [w, v] in the body frame; rotate the position block to the world
+        R = values.atPose3(int(k)).rotation().matrix()
+        Cp = R @ C[3:, 3:] @ R.T
+        sig_h.append(float(np.sqrt(Cp[0, 0] + Cp[1, 1])))
+        sig_yaw.append(float(np.sqrt(max((R @ C[:3, :3] @ R.T)[2, 2], 0.0))))
+    return {"marginal_keys": len(keys), "sigma_horizontal_median_m": float(np.median(sig_h)),
+            "sigma_horizontal_max_m": float(np.max(sig_h)), "sigma_yaw_max_rad": float(np.max(sig_yaw))}
