@@ -19,7 +19,6 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from pipeline.config import field_config_path, load_config
 from pipeline.errors import FarmmapError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="farmmap: maps for farm robots from survey folders.")
@@ -42,6 +41,8 @@ def _progress() -> Progress:
 def config_show(config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None,
                 field: Annotated[Optional[str], typer.Option(help="Also show this field's config.")] = None) -> None:
     """Print the resolved config (defaults, preset, files, overrides) as JSON."""
+    from pipeline.config import field_config_path, load_config
+
     cfg = load_config(config, preset, set_)
     out = cfg.as_dict()
     if field:
@@ -55,6 +56,8 @@ def config_show(config: ConfigFiles = None, preset: Preset = None, set_: Overrid
 def validate(survey: Annotated[Path, typer.Argument(help="The survey folder <root>/<field>/<date>.")],
              config: ConfigFiles = None, preset: Preset = None) -> None:
     """Check a survey folder against SURVEY_FORMAT.md; print every problem, one line each. Writes nothing."""
+    from pipeline.config import field_config_path, load_config
+
     from pipeline.survey import validate_survey
 
     cfg = load_config(config, preset)
@@ -75,6 +78,8 @@ def simulate(field: Annotated[str, typer.Option(help="Field config name (configs
              seed: Annotated[Optional[int], typer.Option(help="Random seed (default from config).")] = None,
              config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
     """Simulate a synthetic strip-cropping season (camera, GNSS, lidar, odometry, ground truth)."""
+    from pipeline.config import field_config_path, load_config
+
     from pipeline.field import FieldConfig
     from stages.simulate import simulate_survey
 
@@ -109,10 +114,13 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
          field_config: Annotated[Optional[Path], typer.Option(help="Field config for a field without one in configs/fields/.")] = None,
          config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
     """Build the map of one survey date through the Dagster DAG, in-process."""
+    from pipeline.config import field_config_path, load_config
+
     import dagster as dg
 
     from workflows.partitions import partition_key
     from workflows.resources import FarmmapResource
+    from workflows.assets import survey_assets
     from workflows.run import materialize_survey
 
     dt.date.fromisoformat(date)
@@ -125,13 +133,16 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
         console.print(f"{survey_path} is missing: simulating it first")
         simulate(field=field, out=surveys, dates=None, date=[date], seed=None, config=config, preset=preset, set_=set_)
     os.environ.setdefault("DAGSTER_HOME", str(Path("data/dagster").resolve()))
-    Path(os.environ["DAGSTER_HOME"]).mkdir(parents=True, exist_ok=True)
+    home = Path(os.environ["DAGSTER_HOME"])
+    home.mkdir(parents=True, exist_ok=True)
+    if not (home / "dagster.yaml").exists():  # sqlite storage under DAGSTER_HOME, no telemetry (offline)
+        (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
     resource = FarmmapResource(surveys_root=str(surveys), work_root=str(work), store_root=str(store),
                                config_files=[str(c) for c in config or []], preset=preset, overrides=list(set_ or []),
                                field_config=str(field_config) if field_config else None)
     key = partition_key(field, date)
     with dg.DagsterInstance.get() as instance, _progress() as progress:
-        task = progress.add_task(f"map {key}", total=3)
+        task = progress.add_task(f"map {key}", total=len(survey_assets))
 
         def on_step(step: str, status: str) -> None:
             progress.update(task, description=f"map {key}: {step} {status}", advance=1 if status == "done" else 0)
@@ -197,8 +208,20 @@ def rollback(to: Annotated[str, typer.Argument(help="The version LATEST should n
     console.print(f"LATEST of {field} is now {MapStore(store).rollback(field, to)}")
 
 
+def _quiet_libraries() -> None:
+    """pycolmap logs every image at INFO through glog; the CLI shows progress bars instead."""
+    os.environ.setdefault("GLOG_minloglevel", "1")
+    try:
+        import pycolmap
+
+        pycolmap.logging.minloglevel = 1
+    except ImportError:  # pragma: no cover - pycolmap is a dependency
+        pass
+
+
 def main() -> None:
     """Console entry point: project errors become one line and an exit code."""
+    _quiet_libraries()
     try:
         rc = app(standalone_mode=False)
         sys.exit(rc if isinstance(rc, int) else 0)

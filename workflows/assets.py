@@ -4,7 +4,7 @@
 import dagster as dg
 
 from pipeline.artefacts import StageResult
-from pipeline.steps import ingest_step, keyframes_step, validate_step
+from pipeline.steps import grid_step, ingest_step, keyframes_step, sfm_step, validate_step
 from workflows.metadata import report_metadata
 from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
@@ -28,11 +28,29 @@ def survey_ingested(context: dg.AssetExecutionContext, farmmap: FarmmapResource,
 def keyframes(context: dg.AssetExecutionContext, farmmap: FarmmapResource,
               survey_ingested: StageResult) -> StageResult | None:
     result = keyframes_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested)
+    return _record(context, result, "survey has no camera")
+
+
+def _record(context: dg.AssetExecutionContext, result: StageResult | None, why: str) -> StageResult | None:
     if result is None:
-        context.add_output_metadata({"skipped": "survey has no camera"})
+        context.add_output_metadata({"skipped": why})
         return None
     context.add_output_metadata({"folder": str(result.path), **report_metadata(result.report())})
     return result
 
 
-survey_assets = [survey_validated, survey_ingested, keyframes]
+@dg.asset(partitions_def=surveys, group_name="camera", description="Metric, georegistered SfM of the keyframes (pycolmap).")
+def camera_sfm(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+               keyframes: StageResult | None) -> StageResult | None:
+    result = sfm_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested, keyframes)
+    return _record(context, result, "survey has no camera")
+
+
+@dg.asset(partitions_def=surveys, group_name="camera", description="mn-scaled mesh occupancy grids, directions, destinations.")
+def mesh_grid(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+              camera_sfm: StageResult | None) -> StageResult | None:
+    result = grid_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested, camera_sfm)
+    return _record(context, result, "no camera map")
+
+
+survey_assets = [survey_validated, survey_ingested, keyframes, camera_sfm, mesh_grid]

@@ -15,6 +15,10 @@ from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
 
 
+# Dagster's console logger prints every event at DEBUG; the CLI shows its own progress instead.
+QUIET = {"loggers": {"console": {"config": {"log_level": "WARNING"}}}}
+
+
 @dataclass
 class RunOutcome:
     run_id: str
@@ -32,15 +36,21 @@ def register_partition(instance: dg.DagsterInstance, key: str) -> bool:
 
 
 def materialize_survey(resource: FarmmapResource, key: str, instance: dg.DagsterInstance,
-                       on_step: Callable[[str, str], None] | None = None) -> RunOutcome:
-    """Materialise every survey asset of partition `key`; `on_step(asset, status)` follows the run."""
+                       on_step: Callable[[str, str], None] | None = None,
+                       selection: list[str] | None = None) -> RunOutcome:
+    """Materialise the survey assets of partition `key` (all, or those named and what they need).
+
+    `on_step(asset, status)` follows the run.
+    """
     register_partition(instance, key)
     tag = uuid.uuid4().hex
     box: dict[str, object] = {}
 
     def work() -> None:
         try:
-            box["result"] = dg.materialize(survey_assets, partition_key=key, instance=instance,
+            chosen = None if selection is None else dg.AssetSelection.assets(*selection).upstream()
+            box["result"] = dg.materialize(survey_assets, partition_key=key, instance=instance, selection=chosen,
+                                           run_config=QUIET,
                                            resources={"farmmap": resource}, tags={"farmmap/cli": tag},
                                            raise_on_error=False)
         except Exception as exc:  # a definition error: report it as the outcome

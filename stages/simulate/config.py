@@ -103,7 +103,10 @@ class SimulateConfig(BaseModel):
     pose_rate_hz: float = Field(100.0, ge=10, description="Rate of the ground-truth trajectory.")
 
     # --- camera -----------------------------------------------------------
-    camera_fps: float = Field(6.0, gt=0, le=30, description="Video frame rate (CPU ray casting sets the cost).")
+    camera_fps: float = Field(
+        6.0, gt=0, le=30, description="Video frame rate. Frames are ray cast on the CPU (~0.1-0.15 CPU-s each): a "
+        "default date is ~950 frames, about 1.5 minutes on 2 cores."
+    )
     image_width: int = Field(640, ge=64, description="Image width, pixels.")
     image_height: int = Field(480, ge=48, description="Image height, pixels.")
     camera_focal_px: float = Field(460.0, gt=10, description="Focal length fx = fy in pixels (~70 deg horizontal FOV).")
@@ -120,14 +123,16 @@ class SimulateConfig(BaseModel):
         0.15, ge=0, description="Amplitude of the platform's roll/pitch shake on rough ground while driving "
         "(it is in the ground-truth trajectory; every sensor sees it)."
     )
-    exposure_s: float = Field(0.03, ge=0, description="Exposure time over which blurred frames are integrated.")
-    motion_blur_fraction: float = Field(
-        0.15, ge=0, le=1, description="Fraction of frames rendered as the mean of sub-frames over the exposure."
+    exposure_s: float = Field(
+        0.008, ge=0, description="Exposure time (1/125 s in daylight); a frame is smeared along its image motion "
+        "over it when that is longer than 2 px (0: never)."
     )
-    motion_blur_subframes: int = Field(3, ge=2, le=8, description="Sub-frames averaged in a blurred frame.")
+    motion_blur_fraction: float = Field(
+        0.1, ge=0, le=1, description="Fraction of frames exposed for blur_exposure_s instead (visibly blurred)."
+    )
+    blur_exposure_s: float = Field(0.12, ge=0, description="Exposure of the blurred frames (an auto-exposure hiccup).")
     video_codec: Literal["h264", "mpeg4"] = Field("h264", description="Encoder (PyAV): libx264 or mpeg4, yuv420p.")
     video_crf: int = Field(18, ge=0, le=51, description="libx264 constant rate factor (lower: larger, sharper).")
-    sky_seen: bool = Field(True, description="Rays that hit nothing get a sky gradient (else black).")
 
     # --- GNSS -------------------------------------------------------------
     gnss_rate_hz: float = Field(5.0, ge=1, le=20, description="GGA/RMC output rate.")
@@ -139,6 +144,9 @@ class SimulateConfig(BaseModel):
     gnss_bias_tau_s: float = Field(120.0, gt=0, description="Correlation time of the 'standard' GNSS bias.")
     gnss_dropouts: int = Field(2, ge=0, description="Number of GNSS outages per survey.")
     gnss_dropout_s: float = Field(3.0, gt=0, description="Length of each outage; half of them write no-fix lines, half no lines.")
+    gnss_rtk_float_s: float = Field(
+        4.0, ge=0, description="After an outage an RTK receiver reports RTK float (~0.25 m) this long before fixing."
+    )
     gnss_translation: Vec3 = Field((0.0, 0.0, 1.6), description="GNSS antenna position in base_link.")
 
     # --- lidar ------------------------------------------------------------
@@ -147,7 +155,8 @@ class SimulateConfig(BaseModel):
     lidar_top_beams: int = Field(16, ge=1, description="Beams of the spinning lidar, evenly spread over its FOV.")
     lidar_top_fov_deg: tuple[float, float] = Field((-15.0, 15.0), description="Lowest and highest beam elevation.")
     lidar_top_h_res_deg: float = Field(
-        1.0, gt=0.05, description="Azimuth step; 1 deg keeps a default date's bag near 70 MB (a VLP-16 has 0.2 deg)."
+        1.0, gt=0.05, description="Azimuth step (a VLP-16 has 0.2 deg). At 1 deg a revolution keeps ~2.4k points "
+        "(16 B each) and a default date's bag is ~88 MB, a fifth of it the 2-D scans."
     )
     lidar_range_max_m: float = Field(30.0, gt=1, description="Returns beyond this are dropped (no hit).")
     lidar_range_noise_m: float = Field(0.015, ge=0, description="1-sigma range noise of every lidar.")

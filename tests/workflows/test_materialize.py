@@ -14,6 +14,10 @@ from workflows.resources import FarmmapResource
 from workflows.run import materialize_survey
 
 
+# The builder's video is too small and textureless for SfM; the camera map is tested end to end on the simulator.
+FOUNDATION = ["keyframes"]
+
+
 def _resource(survey: Path, tmp_path: Path) -> FarmmapResource:
     return FarmmapResource(surveys_root=str(survey.parents[1]), work_root=str(tmp_path / "work"),
                            store_root=str(tmp_path / "maps"))
@@ -25,7 +29,7 @@ def test_materialize_one_date(valid_survey: Path, tmp_path: Path):
     steps: list[tuple[str, str]] = []
     with dg.instance_for_test() as instance:
         outcome = materialize_survey(_resource(valid_survey, tmp_path), key, instance,
-                                     on_step=lambda s, st: steps.append((s, st)))
+                                     on_step=lambda s, st: steps.append((s, st)), selection=FOUNDATION)
         assert outcome.success, outcome.error
         assert key in instance.get_dynamic_partitions("surveys")
     assert set(outcome.materialized) == {"survey_validated", "survey_ingested", "keyframes"}
@@ -49,9 +53,9 @@ def test_rerun_recomputes_nothing(valid_survey: Path, tmp_path: Path):
     key = f"{valid_survey.parent.name}/{valid_survey.name}"
     res = _resource(valid_survey, tmp_path)
     with dg.instance_for_test() as instance:
-        first = materialize_survey(res, key, instance)
+        first = materialize_survey(res, key, instance, selection=FOUNDATION)
         mtime = (Path(first.materialized["keyframes"]["folder"]) / "report.json").stat().st_mtime_ns
-        second = materialize_survey(res, key, instance)
+        second = materialize_survey(res, key, instance, selection=FOUNDATION)
     assert second.materialized["keyframes"]["folder"] == first.materialized["keyframes"]["folder"]
     assert (Path(second.materialized["keyframes"]["folder"]) / "report.json").stat().st_mtime_ns == mtime
 

@@ -1,59 +1,22 @@
-"""Thin adapters between the orchestrator (or the CLI) and the stages (CONVENTIONS.md §3).
-
-Each step reads its typed inputs (a survey through pipeline.survey, earlier
-results through pipeline.artefacts), calls one stage function, and persists the
-result as a keyed stage folder with `config.json` and `report.json`. A step
-whose key already has a finished result returns it without recomputing.
-Dagster assets and the CLI call these, so both run exactly the same code.
-"""
+"""Survey steps: validate, ingest, keyframes (see pipeline.steps)."""
 
 from __future__ import annotations
 
-import csv
 import json
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from pipeline import geodesy
-from pipeline.artefacts import StageResult, WorkArea, stage_key, write_report
-from pipeline.config import FarmmapConfig, field_config_path
-from pipeline.errors import InputError
-from pipeline.field import FieldConfig
-from pipeline.survey import Survey, SurveyInvalid, open_survey, validate_survey
+from pipeline.artefacts import StageResult, stage_key, write_report
+from pipeline.config import FarmmapConfig
+from pipeline.steps.common import SurveyRef, write_csv
+from pipeline.survey import SurveyInvalid, open_survey, validate_survey
 from pipeline.types import Frame
 from stages import ingest as ingest_stage
 from stages import keyframes as keyframes_stage
-
-
-@dataclass(frozen=True)
-class SurveyRef:
-    """Where one survey and its work area are."""
-
-    field: str
-    date: str
-    surveys_root: Path
-    work_root: Path
-    field_config: Path | None = None
-
-    @property
-    def path(self) -> Path:
-        return self.surveys_root / self.field / self.date
-
-    @property
-    def partition_key(self) -> str:
-        return f"{self.field}/{self.date}"
-
-    def work(self) -> WorkArea:
-        return WorkArea(self.work_root, self.field, self.date)
-
-    def load_field(self) -> FieldConfig | None:
-        """The field config: --field-config, else configs/fields/<field>.yaml, else None (defaults)."""
-        path = self.field_config or field_config_path(self.field)
-        return FieldConfig.from_yaml(path) if path.exists() else None
 
 
 def _survey_fingerprint(path: Path) -> str:
@@ -90,18 +53,18 @@ def ingest_step(ref: SurveyRef, config: FarmmapConfig, survey_key: str) -> Stage
         (out / "field.json").write_text(field.model_dump_json(indent=2))
         if survey.has_camera:
             times = survey.frame_times()
-            _write_csv(out / "frames.csv", ["index", "t"], [(i, f"{t:.6f}") for i, t in enumerate(times)])
+            write_csv(out / "frames.csv", ["index", "t"], [(i, f"{t:.6f}") for i, t in enumerate(times)])
             report["camera"] = ingest_stage.frames_summary(times)
         if track is not None and field.origin is not None:
             frame = geodesy.LocalFrame(field.origin.lat, field.origin.lon, field.origin.alt)
             enu = ingest_stage.gnss_to_enu(track, frame)
             rows = [(f"{t:.6f}", *(f"{v:.4f}" for v in p), f"{h:.3f}") for t, p, h in zip(enu.t, enu.enu, enu.h_acc_m)]
-            _write_csv(out / "gnss_enu.csv", ["t", "x", "y", "z", "h_acc_m"], rows)
+            write_csv(out / "gnss_enu.csv", ["t", "x", "y", "z", "h_acc_m"], rows)
             report["gnss"] = ingest_stage.gnss_summary(track, config.ingest)
             report["utm_epsg"] = frame.utm_epsg
         if survey.has_lidar:
             index = survey.sweep_times()
-            _write_csv(out / "sweeps.csv", ["t", "sensor"], [(f"{t:.6f}", s) for t, s in index])
+            write_csv(out / "sweeps.csv", ["t", "sensor"], [(f"{t:.6f}", s) for t, s in index])
             report["lidar"] = ingest_stage.sweeps_summary(index)
         odo = survey.odometry()
         if odo is not None:
@@ -151,20 +114,6 @@ def keyframes_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         sel = keyframes_stage.select_keyframes(frames(), config.keyframes, on_keyframe=save)
         rows = [(f"{i:06d}.png", i, f"{t:.6f}", f"{s:.2f}", f"{p:.2f}")
                 for i, t, s, p in zip(sel.indices, sel.times, sel.sharpness, sel.parallax_px)]
-        _write_csv(out / "keyframes.csv", ["image", "frame", "t", "sharpness", "parallax_px"], rows)
+        write_csv(out / "keyframes.csv", ["image", "frame", "t", "sharpness", "parallax_px"], rows)
         write_report(out, sel.report(), started)
     return work.result("keyframes", key)
-
-
-def _write_csv(path: Path, header: list[str], rows: list[tuple[object, ...]]) -> None:
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
-
-
-def require_survey(ref: SurveyRef) -> Survey:
-    """Open a survey, or raise an InputError naming the folder."""
-    if not ref.path.is_dir():
-        raise InputError(f"{ref.path}: no such survey folder")
-    return open_survey(ref.path)

@@ -1,0 +1,128 @@
+"""Camera-map steps: SfM (metric, georegistered) and the mesh grid (see pipeline.steps)."""
+
+from __future__ import annotations
+
+import json
+import time
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline import geodesy
+from pipeline.artefacts import StageResult, stage_key, write_report
+from pipeline.config import FarmmapConfig
+from pipeline.field import FieldConfig
+from pipeline.steps.common import SurveyRef, read_csv, write_csv
+from pipeline.survey import open_survey
+
+def grid_name(cell_size_m: float) -> str:
+    """occupancy_30cm, occupancy_60cm (MAP_FORMAT.md)."""
+    return f"occupancy_{round(cell_size_m * 100)}cm"
+
+
+def _rig(ingest: StageResult) -> dict[str, NDArray[np.float64]]:
+    return {k: np.asarray(v, float) for k, v in json.loads((ingest.path / "rig.json").read_text()).items()}
+
+
+def _field(ingest: StageResult) -> FieldConfig:
+    return FieldConfig.model_validate_json((ingest.path / "field.json").read_text())
+
+
+def sfm_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyframes: StageResult | None) -> StageResult | None:
+    """Keyframes -> SfM with pycolmap, georegistered to GNSS in field ENU (or scaled by odometry, or flagged)."""
+    from stages.sfm import keyframe_rows, read_keyframes, run_sfm, write_model
+    from stages.sfm.io import KEYFRAMES_CSV_HEADER
+
+    if keyframes is None:
+        return None
+    work = ref.work()
+    key = stage_key("sfm", config.sfm, {"ingest": ingest.ref, "keyframes": keyframes.ref})
+    if (done := work.result("sfm", key)) is not None:
+        return done
+    started = time.perf_counter()
+    survey = open_survey(ref.path, config.validate_, validate=False)
+    kf = read_keyframes(keyframes.path)
+    gnss = {}
+    if (ingest.path / "gnss_enu.csv").exists():
+        rows = read_csv(ingest.path / "gnss_enu.csv")
+        h_acc = np.array([float(r["h_acc_m"]) for r in rows])
+        gnss = dict(gnss_t=np.array([float(r["t"]) for r in rows]),
+                    gnss_enu=np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows]),
+                    gnss_sigma=np.where(np.isfinite(h_acc), h_acc, config.sfm.gnss_default_sigma_m))
+        rig = _rig(ingest)
+        if "camera" in rig and "gnss" in rig:  # antenna in the camera frame: the GNSS lever arm
+            gnss["lever_arm_cam"] = (np.linalg.inv(rig["camera"]) @ rig["gnss"][:, 3])[:3]
+    odo = survey.odometry()
+    if odo is not None and not gnss:
+        steps = np.hypot(np.diff(odo.x), np.diff(odo.y))
+        gnss.update(odom_t=np.asarray(odo.t), odom_distance_m=np.concatenate([[0.0], np.cumsum(steps)]))
+    with work.writing("sfm", key, config.sfm) as out:
+        run = run_sfm(kf, out / "colmap", config.sfm, survey.calibration, **gnss)
+        write_model(run.model.reconstruction, out / "sfm")
+        write_csv(out / "keyframes.csv", list(KEYFRAMES_CSV_HEADER),
+                  keyframe_rows(run.model.reconstruction, kf.times, ref.date))
+        report = run.report()
+        report["registered_fraction"] = round(len(run.model.registered) / max(len(kf.names), 1), 4)
+        report["keyframes_in"] = len(kf.names)
+        write_report(out, report, started)
+    return work.result("sfm", key)
+
+
+def _camera_poses(sfm: StageResult) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Camera centres (N, 3), camera-to-world rotations (N, 3, 3) and times (N,) from keyframes.csv, in time order."""
+    from scipy.spatial.transform import Rotation
+
+    rows = sorted(read_csv(sfm.path / "keyframes.csv"), key=lambda r: float(r["t"]))
+    p = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
+    q = np.array([[float(r["qx"]), float(r["qy"]), float(r["qz"]), float(r["qw"])] for r in rows])
+    t = np.array([float(r["t"]) for r in rows])
+    return p, Rotation.from_quat(q).as_matrix(), t
+
+
+def grid_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult | None) -> StageResult | None:
+    """Keyframe poses -> the mn-scaled mesh grids (30/60 cm), directions and destinations, with their files."""
+    from stages import grid as grid_stage
+    from stages.grid import io as grid_io
+    from stages.grid.picture import write_png
+
+    if sfm is None:
+        return None
+    work = ref.work()
+    key = stage_key("grid", config.grid, {"sfm": sfm.ref, "ingest": ingest.ref})
+    if (done := work.result("grid", key)) is not None:
+        return done
+    started = time.perf_counter()
+    field = _field(ingest)
+    positions, rotations, times = _camera_poses(sfm)
+    rig = _rig(ingest)
+    base = None
+    if "camera" in rig:  # the path is where base_link went: camera centre minus the rotated mount offset
+        T_base_cam = rig["camera"]
+        R_world_base = rotations @ T_base_cam[:3, :3].T  # (N, 3, 3)
+        base = positions - R_world_base @ T_base_cam[:3, 3]
+    mesh = grid_stage.build_mesh_map(positions, rotations, times, config.grid, field.cell_sizes_m, base)
+    frame = geodesy.LocalFrame(field.origin.lat, field.origin.lon, field.origin.alt) if field.origin else None
+    table = grid_stage.destinations_table(mesh.grids, field, frame)
+    with work.writing("grid", key, config.grid) as out:
+        (out / "grid").mkdir()
+        for size, grid in mesh.grids.items():
+            stem = out / "grid" / grid_name(size)
+            grid_io.write_grid_json(grid, stem.with_suffix(".json"))
+            if frame is not None and field.referenced:
+                grid_io.write_geotiff(grid, stem.with_suffix(".tif"), frame)
+            grid_io.write_ros_map(grid, stem.with_suffix(".pgm"), stem.with_suffix(".yaml"))
+            write_png(grid, stem.with_suffix(".png"), destinations=table)
+        grid_io.write_destinations_json(grid_stage.destinations_json(table), out / "destinations.json")
+        np.save(out / "directions.npy", mesh.directions)
+        write_report(out, {**mesh.report, "destinations": len(table)}, started)
+    return work.result("grid", key)
+
+
+def load_grids(grid: StageResult) -> dict[str, object]:
+    """The grids of a grid result, by size key ("0.3")."""
+    from stages.grid import io as grid_io
+
+    out: dict[str, object] = {}
+    for path in sorted((grid.path / "grid").glob("occupancy_*cm.json")):
+        g = grid_io.read_grid_json(path)
+        out[g.key] = g
+    return out

@@ -1,0 +1,50 @@
+"""What every step shares: where a survey and its work area are, and CSV helpers."""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.artefacts import WorkArea
+from pipeline.config import field_config_path
+from pipeline.field import FieldConfig
+
+
+@dataclass(frozen=True)
+class SurveyRef:
+    """Where one survey and its work area are."""
+
+    field: str
+    date: str
+    surveys_root: Path
+    work_root: Path
+    field_config: Path | None = None
+
+    @property
+    def path(self) -> Path:
+        return self.surveys_root / self.field / self.date
+
+    @property
+    def partition_key(self) -> str:
+        return f"{self.field}/{self.date}"
+
+    def work(self) -> WorkArea:
+        return WorkArea(self.work_root, self.field, self.date)
+
+    def load_field(self) -> FieldConfig | None:
+        """The field config: --field-config, else configs/fields/<field>.yaml, else None (defaults)."""
+        path = self.field_config or field_config_path(self.field)
+        return FieldConfig.from_yaml(path) if path.exists() else None
+
+
+def write_csv(path: Path, header: list[str], rows: list[tuple[object, ...]]) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        w.writerows(rows)
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))

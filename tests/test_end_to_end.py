@@ -1,0 +1,33 @@
+"""End to end: `farmmap map` on the demo field simulates a missing date, then builds it (slow)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipeline.survey import validate_survey
+
+
+@pytest.mark.slow
+def test_map_demo_date_from_nothing(tmp_path: Path):
+    env = {**os.environ, "DAGSTER_HOME": str(tmp_path / "dagster")}
+    args = [sys.executable, "-m", "pipeline.cli", "map", "--date", "2018-05-15", "--field", "demo",
+            "--surveys", str(tmp_path / "surveys"), "--work", str(tmp_path / "work"),
+            "--store", str(tmp_path / "maps"), "--preset", "quick"]
+    run = subprocess.run(args, capture_output=True, text=True, env=env, timeout=900)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    survey = tmp_path / "surveys" / "demo" / "2018-05-15"
+    assert (survey / "READY").exists()
+    assert validate_survey(survey) == []  # the simulator's output passes validation
+    for asset in ("survey_validated", "survey_ingested", "keyframes"):
+        assert asset in run.stdout
+    reports = {p.parent.name.split("-")[0]: json.loads(p.read_text())
+               for p in (tmp_path / "work" / "demo" / "2018-05-15").glob("*/report.json")}
+    assert reports["ingest"]["referenced"] is True
+    assert reports["ingest"]["gnss"]["fixes"] > 50
+    assert reports["keyframes"]["keyframes"] >= 10
