@@ -24,6 +24,7 @@ from stages.gpc.config import GpcConfig
 from stages.grid.config import GridConfig
 from stages.lpc.config import LpcConfig
 from stages.plants.config import PlantsConfig
+from stages.reloc.config import RelocConfig
 from stages.ingest.config import IngestConfig
 from stages.keyframes.config import KeyframesConfig
 from stages.sfm.config import SfmConfig
@@ -54,6 +55,9 @@ class FarmmapConfig(BaseModel):
     )
     sfm: SfmConfig = Field(
         default_factory=SfmConfig, description="Structure from motion with pycolmap and georegistration (stages.sfm)."
+    )
+    reloc: RelocConfig = Field(
+        default_factory=RelocConfig, description="Visual relocalisation of a query image in the camera map (stages.reloc)."
     )
     grid: GridConfig = Field(
         default_factory=GridConfig, description="The mn-scaled mesh occupancy grid, directions and routes (stages.grid)."
