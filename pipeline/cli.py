@@ -148,7 +148,7 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
             progress.update(task, description=f"map {key}: {step} {status}", advance=1 if status == "done" else 0)
 
         outcome = materialize_survey(resource, key, instance, on_step=on_step)
-    if not outcome.success:
+    if outcome.error is not None:
         err_console.print(f"[red]error[/red] {outcome.error}")
         raise typer.Exit(2)
     table = Table(title=f"built {key} in {time.perf_counter() - started:.1f} s (run {outcome.run_id[:8]})")
@@ -159,6 +159,12 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
         what = ", ".join(f"{k}={v}" for k, v in list(shown.items())[:8])
         table.add_row(asset, (meta["folder"] + "\n" if "folder" in meta else "") + what)
     console.print(table)
+    for name, (passed, meta) in outcome.checks.items():
+        mark = "[green]passed[/green]" if passed else "[red]FAILED[/red]"
+        console.print(f"check {name}: {mark} {meta.get('failures', '')}")
+    if not all(passed for passed, _ in outcome.checks.values()):
+        err_console.print("[red]blocking checks failed[/red]: this map must not be published")
+        raise typer.Exit(3)
 
 
 @app.command("surveys")

@@ -20,6 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from pipeline.errors import ConfigError
 from pipeline.survey.config import ValidateConfig
+from stages.evaluate.config import EvaluateConfig
 from stages.gpc.config import GpcConfig
 from stages.grid.config import GridConfig
 from stages.lpc.config import LpcConfig
@@ -73,6 +74,10 @@ class FarmmapConfig(BaseModel):
         default_factory=PlantsConfig, description="Plant detection and geometry from the G-PC (stages.plants)."
     )
     lpc: LpcConfig = Field(default_factory=LpcConfig, description="Localisation of a local cloud L-PC in the G-PC (stages.lpc).")
+
+    evaluate: EvaluateConfig = Field(
+        default_factory=EvaluateConfig, description="Thresholds of the blocking accuracy checks (stages.evaluate)."
+    )
 
     def section(self, name: str) -> BaseModel:
         """The config model of one stage, by its section name."""

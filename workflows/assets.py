@@ -4,7 +4,8 @@
 import dagster as dg
 
 from pipeline.artefacts import StageResult
-from pipeline.steps import grid_step, ingest_step, keyframes_step, sfm_step, validate_step
+from pipeline.steps import camera_eval_step, grid_step, ingest_step, keyframes_step, sfm_step, validate_step
+from pipeline.checks import camera_failures
 from workflows.metadata import report_metadata
 from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
@@ -53,4 +54,24 @@ def mesh_grid(context: dg.AssetExecutionContext, farmmap: FarmmapResource, surve
     return _record(context, result, "no camera map")
 
 
-survey_assets = [survey_validated, survey_ingested, keyframes, camera_sfm, mesh_grid]
+@dg.asset(partitions_def=surveys, group_name="camera",
+          description="Table IV: relocalisation of the ground-truth queries in the camera map, and map accuracy.")
+def camera_eval(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+                keyframes: StageResult | None, camera_sfm: StageResult | None,
+                mesh_grid: StageResult | None) -> StageResult | None:
+    result = camera_eval_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested,
+                              keyframes, camera_sfm, mesh_grid)
+    return _record(context, result, "no camera map or no ground truth")
+
+
+@dg.asset_check(asset=camera_eval, blocking=True, description="Localisation success and RMSE meet their thresholds.")
+def camera_accuracy(context: dg.AssetCheckExecutionContext, farmmap: FarmmapResource,
+                    camera_eval: StageResult | None) -> dg.AssetCheckResult:
+    if camera_eval is None:
+        return dg.AssetCheckResult(passed=True, metadata={"skipped": "nothing to evaluate"})
+    failures = camera_failures(camera_eval.report(), farmmap.config().evaluate)
+    return dg.AssetCheckResult(passed=not failures, metadata={"failures": "; ".join(failures) or "none"})
+
+
+survey_assets = [survey_validated, survey_ingested, keyframes, camera_sfm, mesh_grid, camera_eval]
+survey_checks = [camera_accuracy]

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import dagster as dg
 
-from workflows.assets import survey_assets
+from workflows.assets import survey_assets, survey_checks
 from workflows.resources import FarmmapResource
 from workflows.sensors import build_schedule, build_sensor
 
@@ -34,6 +34,7 @@ def build_definitions(resource: FarmmapResource | None = None) -> dg.Definitions
     root = Path(resource.surveys_root)
     return dg.Definitions(
         assets=survey_assets,
+        asset_checks=survey_checks,
         jobs=[map_job],
         sensors=[build_sensor(map_job, root)],
         schedules=[build_schedule(map_job, root)],

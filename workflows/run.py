@@ -6,11 +6,11 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import dagster as dg
 
-from workflows.assets import survey_assets
+from workflows.assets import survey_assets, survey_checks
 from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
 
@@ -24,7 +24,8 @@ class RunOutcome:
     run_id: str
     success: bool
     materialized: dict[str, dict[str, str]]  # asset name -> its metadata as text
-    error: str | None
+    error: str | None  # the first step failure that is not a failed check
+    checks: dict[str, tuple[bool, dict[str, str]]] = field(default_factory=dict)  # check -> (passed, metadata)
 
 
 def register_partition(instance: dg.DagsterInstance, key: str) -> bool:
@@ -49,7 +50,7 @@ def materialize_survey(resource: FarmmapResource, key: str, instance: dg.Dagster
     def work() -> None:
         try:
             chosen = None if selection is None else dg.AssetSelection.assets(*selection).upstream()
-            box["result"] = dg.materialize(survey_assets, partition_key=key, instance=instance, selection=chosen,
+            box["result"] = dg.materialize([*survey_assets, *survey_checks], partition_key=key, instance=instance, selection=chosen,
                                            run_config=QUIET,
                                            resources={"farmmap": resource}, tags={"farmmap/cli": tag},
                                            raise_on_error=False)
@@ -72,13 +73,16 @@ def materialize_survey(resource: FarmmapResource, key: str, instance: dg.Dagster
     for event in result.get_asset_materialization_events():  # type: ignore[attr-defined]
         mat = event.step_materialization_data.materialization
         materialized[mat.asset_key.to_user_string()] = {k: str(v.value) for k, v in mat.metadata.items()}
+    checks = {}
+    for ev in result.get_asset_check_evaluations():  # type: ignore[attr-defined]
+        checks[ev.check_name] = (bool(ev.passed), {k: str(v.value) for k, v in ev.metadata.items()})
     error = None
     if not result.success:  # type: ignore[attr-defined]
-        failures = [e for e in result.all_events if e.is_step_failure]  # type: ignore[attr-defined]
-        if failures:
-            info = failures[0].step_failure_data.error
-            error = _root_message(info)
-    return RunOutcome(result.run_id, bool(result.success), materialized, error)  # type: ignore[attr-defined]
+        for event in result.all_events:  # type: ignore[attr-defined]
+            if event.is_step_failure and "AssetCheckFailed" not in (event.step_failure_data.error.cls_name or ""):
+                error = _root_message(event.step_failure_data.error)
+                break
+    return RunOutcome(result.run_id, bool(result.success), materialized, error, checks)  # type: ignore[attr-defined]
 
 
 def _root_message(info) -> str:

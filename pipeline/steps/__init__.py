@@ -7,8 +7,8 @@ whose key already has a finished result returns it without recomputing.
 Dagster assets and the CLI call these, so both run exactly the same code.
 """
 
-from pipeline.steps.camera import grid_step, sfm_step
+from pipeline.steps.camera import camera_eval_step, grid_step, sfm_step
 from pipeline.steps.common import SurveyRef
 from pipeline.steps.survey import ingest_step, keyframes_step, validate_step
 
-__all__ = ["SurveyRef", "grid_step", "ingest_step", "keyframes_step", "sfm_step", "validate_step"]
+__all__ = ["SurveyRef", "camera_eval_step", "grid_step", "ingest_step", "keyframes_step", "sfm_step", "validate_step"]

@@ -126,3 +126,56 @@ def load_grids(grid: StageResult) -> dict[str, object]:
         g = grid_io.read_grid_json(path)
         out[g.key] = g
     return out
+
+
+def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyframes: StageResult | None,
+                     sfm: StageResult | None, grid: StageResult | None) -> StageResult | None:
+    """Table IV of the date: relocalise each ground-truth query in the camera map, and map accuracy."""
+    import cv2
+    import pycolmap
+
+    from stages import evaluate
+    from stages.reloc import Relocalizer, run_reloc_index
+
+    if sfm is None or grid is None or keyframes is None:
+        return None
+    survey = open_survey(ref.path, config.validate_, validate=False)
+    truth = survey.ground_truth()
+    if truth is None or truth.trajectory is None:
+        return None
+    work = ref.work()
+    key = stage_key("camera_eval", config.reloc, {"sfm": sfm.ref, "grid": grid.ref})
+    if (done := work.result("camera_eval", key)) is not None:
+        return done
+    started = time.perf_counter()
+    T_base_cam = _rig(ingest)["camera"]
+    positions, rotations, times = _camera_poses(sfm)
+    T_cam = np.tile(np.eye(4), (len(times), 1, 1))
+    T_cam[:, :3, :3], T_cam[:, :3, 3] = rotations, positions
+    kf_base = evaluate.base_from_camera(T_cam, T_base_cam)[:, :3, 3]
+    gt_xyz = np.asarray(truth.trajectory.T_world_base)[:, :3, 3]
+    truth_to_map, report = evaluate.map_alignment(
+        kf_base, evaluate.interpolate_positions(times, np.asarray(truth.trajectory.t), gt_xyz))
+    rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))
+    index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
+    reloc = Relocalizer(index.index, config.reloc, rec)
+    outcomes, latency = [], []
+    for q in truth.queries:
+        path = survey.path / "queries" / q.file
+        if path.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+            continue
+        image = cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+        answer = reloc.localize(image, survey.calibration)
+        latency.append(answer.timings_ms.get("total", np.nan))
+        outcomes.append(evaluate.QueryOutcome(q.file, answer.T_world_cam if answer.ok else None, np.asarray(q.T_world_base)))
+    cells = evaluate.evaluate_queries(outcomes, load_grids(grid), truth_to_map, T_base_cam)
+    sfm_report = sfm.report()
+    metrics = {"registered_fraction": sfm_report.get("registered_fraction"),
+               "keyframe_rmse_cm": round(report["keyframe_rmse_cm"], 2), "cells": cells,
+               "gnss_residual_median_m": sfm_report.get("georegistration", {}).get("residual_median_m")}
+    with work.writing("camera_eval", key, config.reloc) as out:
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        write_report(out, {**metrics, "alignment": report, "reloc_index": index.report,
+                           "reloc_p50_ms": float(np.nanpercentile(latency, 50)) if latency else None,
+                           "reloc_p95_ms": float(np.nanpercentile(latency, 95)) if latency else None}, started)
+    return work.result("camera_eval", key)

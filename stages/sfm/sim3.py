@@ -44,6 +44,10 @@ class Similarity:
         """self o inner: first `inner`, then self."""
         return Similarity(self.scale * inner.scale, self.R @ inner.R, self.scale * self.R @ inner.t + self.t)
 
+    def inverse(self) -> Similarity:
+        """The transform back: x_src = R^T (x_dst - t) / scale."""
+        return Similarity(1.0 / self.scale, self.R.T, -self.R.T @ self.t / self.scale)
+
     @staticmethod
     def identity() -> Similarity:
         return Similarity(1.0, np.eye(3), np.zeros(3))

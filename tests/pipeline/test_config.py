@@ -15,7 +15,7 @@ from pipeline.field import FieldConfig
 def test_defaults_load_and_every_field_is_documented():
     cfg = load_config()
     assert isinstance(cfg, FarmmapConfig)
-    for name in ("validate", "simulate", "ingest", "keyframes", "sfm", "reloc", "grid", "trajectory", "gpc", "plants", "lpc"):
+    for name in ("validate", "simulate", "ingest", "keyframes", "sfm", "reloc", "grid", "trajectory", "gpc", "plants", "lpc", "evaluate"):
         model = type(cfg.section(name))
         undocumented = [f for f, info in model.model_fields.items() if not info.description]
         assert not undocumented, f"{name}: fields without description: {undocumented}"

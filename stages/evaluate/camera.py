@@ -1,0 +1,82 @@
+"""Camera-map evaluation as seed 000 Table IV (§V.A), against ground_truth/ (never used to build the map).
+
+Two figures:
+- map accuracy: keyframe base_link positions against the ground-truth trajectory
+  at the keyframe times, after a best-fit similarity (Umeyama) — how well the
+  map's shape matches the field;
+- localisation at each query with a true pose, per cell size: success
+  frequency, RMSE by the paper's Eq. (1), maximum error and orientation accuracy
+  over the 8 directions (stages.grid.evaluate). A robot navigates *in the map*,
+  so a query is judged in the map's frame: its true pose is carried into the map
+  frame by the same alignment. A constant georeferencing offset of the whole map
+  (GNSS bias) therefore does not count against localisation; it is reported
+  separately as `georef_offset_m`.
+
+Evaluation is the one stage that combines others' pure functions (the grid's
+Table IV helpers, the SfM stage's Umeyama fit) instead of repeating them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from stages.grid import OccupancyGrid, cell_errors, cell_metrics, directions_of
+from stages.sfm.sim3 import Similarity, umeyama
+
+
+@dataclass(frozen=True)
+class QueryOutcome:
+    """One query: the map's answer (None when localisation failed) and the truth."""
+
+    name: str
+    T_world_cam_est: NDArray[np.float64] | None  # (4, 4) camera-to-map
+    T_world_base_true: NDArray[np.float64]  # (4, 4) base_link-to-field ENU
+
+
+def interpolate_positions(t_query: NDArray[np.float64], t: NDArray[np.float64],
+                          xyz: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Ground-truth positions (M, 3) at times t_query, linear in time."""
+    return np.column_stack([np.interp(t_query, t, xyz[:, k]) for k in range(3)])
+
+
+def base_from_camera(T_world_cam: NDArray[np.float64], T_base_cam: NDArray[np.float64]) -> NDArray[np.float64]:
+    """base_link pose (..., 4, 4) of camera poses (..., 4, 4) given the camera mount T_base_cam."""
+    return T_world_cam @ np.linalg.inv(T_base_cam)
+
+
+def map_alignment(keyframe_base_xyz: NDArray[np.float64], true_xyz: NDArray[np.float64]) -> tuple[Similarity, dict[str, float]]:
+    """Similarity truth -> map and the keyframe RMSE after it (cm)."""
+    to_true = umeyama(keyframe_base_xyz, true_xyz)  # map -> truth
+    residual = np.linalg.norm(to_true.apply(keyframe_base_xyz) - true_xyz, axis=1)
+    report = {"keyframe_rmse_cm": float(np.sqrt(np.mean(residual**2)) * 100.0),
+              "keyframe_max_error_cm": float(residual.max() * 100.0),
+              "alignment_scale": float(to_true.scale),
+              "georef_offset_m": float(np.linalg.norm(to_true.apply(keyframe_base_xyz.mean(0)) - keyframe_base_xyz.mean(0)))}
+    return to_true.inverse(), report
+
+
+def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid], truth_to_map: Similarity,
+                     T_base_cam: NDArray[np.float64]) -> dict[str, dict[str, float]]:
+    """Table IV per cell size ("0.3", "0.6") over the queries, in the map frame."""
+    m = len(queries)
+    est_xy = np.full((m, 2), np.nan)
+    true_xy = np.zeros((m, 2))
+    R_est = np.tile(np.eye(3), (m, 1, 1))
+    R_true = np.zeros((m, 3, 3))
+    for i, q in enumerate(queries):
+        T_true_cam = q.T_world_base_true @ T_base_cam
+        true_xy[i] = truth_to_map.apply(q.T_world_base_true[:3, 3])[:2]
+        R_true[i] = truth_to_map.R @ T_true_cam[:3, :3]
+        if q.T_world_cam_est is not None:
+            est_xy[i] = base_from_camera(q.T_world_cam_est, T_base_cam)[:2, 3]
+            R_est[i] = q.T_world_cam_est[:3, :3]
+    out: dict[str, dict[str, float]] = {}
+    for key, grid in grids.items():
+        ok = np.all(np.isfinite(est_xy), axis=1)
+        est_dir = np.where(ok, directions_of(grid, R_est), -1)
+        errors = cell_errors(grid, est_xy, true_xy, est_dir, directions_of(grid, R_true))
+        out[key] = {**cell_metrics(errors), "queries": m, "localised": int(ok.sum())}
+    return out

@@ -1,0 +1,83 @@
+"""Table IV evaluation on a synthetic map with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.checks import camera_failures
+from stages.evaluate import QueryOutcome, base_from_camera, evaluate_queries, map_alignment
+from stages.evaluate.config import EvaluateConfig
+from stages.grid import GridConfig, build_mesh_map
+
+# camera 0.4 m ahead of base_link, 1 m up, looking forward (optical z = base x), pitched 0
+R_BASE_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+T_BASE_CAM = np.eye(4)
+T_BASE_CAM[:3, :3], T_BASE_CAM[:3, 3] = R_BASE_CAM, [0.4, 0.0, 1.0]
+
+
+def base_pose(x: float, y: float, yaw: float) -> np.ndarray:
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = [x, y, 0.0]
+    return T
+
+
+@pytest.fixture(scope="module")
+def lanes():
+    """Three 10 m lanes driven east, west, east at y = 0, 1.5, 3 (base_link), keyframes every 0.25 m."""
+    poses = []
+    for k, y in enumerate([0.07, 1.57, 3.07]):  # off the cell boundaries (a point on one is a coin toss)
+        xs = np.arange(0.05, 10.0, 0.25)
+        yaw = 0.0 if k % 2 == 0 else np.pi
+        for x in xs if k % 2 == 0 else xs[::-1]:
+            poses.append(base_pose(x, y, yaw))
+    T_base = np.array(poses)
+    T_cam = T_base @ T_BASE_CAM
+    mesh = build_mesh_map(T_cam[:, :3, 3], T_cam[:, :3, :3], np.arange(len(T_cam), dtype=float), GridConfig(),
+                          [0.3, 0.6], T_base[:, :3, 3])
+    return T_base, T_cam, {g.key: g for g in mesh.grids.values()}
+
+
+def test_base_from_camera_inverts_the_mount(lanes):
+    T_base, T_cam, _ = lanes
+    assert np.allclose(base_from_camera(T_cam, T_BASE_CAM), T_base)
+
+
+def test_exact_answers_score_perfectly_even_with_a_georef_offset(lanes):
+    T_base, T_cam, grids = lanes
+    offset = np.array([1.7, -0.9, 0.0])  # the truth sits 1.9 m off the map (a GNSS bias)
+    truth = T_base[:, :3, 3] + offset
+    truth_to_map, report = map_alignment(T_base[:, :3, 3], truth)
+    assert report["keyframe_rmse_cm"] == pytest.approx(0.0, abs=1e-6)
+    assert report["georef_offset_m"] == pytest.approx(np.linalg.norm(offset), abs=1e-6)
+    queries = []
+    for i in range(5, len(T_base), 17):
+        true = T_base[i].copy()
+        true[:3, 3] += offset
+        queries.append(QueryOutcome(f"q{i}", T_cam[i], true))
+    cells = evaluate_queries(queries, grids, truth_to_map, T_BASE_CAM)
+    for key in ("0.3", "0.6"):
+        assert cells[key]["success_rate"] == 1.0
+        assert cells[key]["rmse_cm"] == 0.0
+        assert cells[key]["orientation_accuracy"] == 1.0
+    assert camera_failures({"registered_fraction": 1.0, "cells": cells}, EvaluateConfig()) == []
+
+
+def test_failures_and_shifted_answers_are_counted(lanes):
+    T_base, T_cam, grids = lanes
+    truth_to_map, _ = map_alignment(T_base[:, :3, 3], T_base[:, :3, 3])
+    shifted = T_cam[10].copy()
+    shifted[:3, 3] += [0.6, 0.0, 0.0]  # two 30 cm cells east, one 60 cm cell
+    queries = [QueryOutcome("ok", T_cam[3], T_base[3]), QueryOutcome("lost", None, T_base[20]),
+               QueryOutcome("shifted", shifted, T_base[10])]
+    cells = evaluate_queries(queries, grids, truth_to_map, T_BASE_CAM)
+    assert cells["0.3"]["success_rate"] == pytest.approx(1 / 3)
+    assert cells["0.3"]["localised"] == 2
+    # Eq. (1) over the two localised queries: one exact, one 2 cells off -> sqrt((0 + (2*30)^2) / 2)
+    assert cells["0.3"]["rmse_cm"] == pytest.approx(np.sqrt(60.0**2 / 2))
+    failures = camera_failures({"registered_fraction": 0.5, "cells": cells}, EvaluateConfig())
+    assert any("registered_fraction" in f for f in failures)
+    assert any("success_rate at 0.3" in f for f in failures)
+    assert any("rmse_cm at 0.3" in f for f in failures)
