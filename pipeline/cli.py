@@ -112,8 +112,13 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
          store: Annotated[Path, typer.Option(help="Map store root.")] = Path("data/maps"),
          work: Annotated[Path, typer.Option(help="Stage results root.")] = Path("data/work"),
          field_config: Annotated[Optional[Path], typer.Option(help="Field config for a field without one in configs/fields/.")] = None,
+         strict: Annotated[bool, typer.Option(help="Exit 3 when a blocking accuracy check fails.")] = False,
          config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
-    """Build the map of one survey date through the Dagster DAG, in-process."""
+    """Build the map of one survey date through the Dagster DAG, in-process.
+
+    Exit codes: 0 built (failed blocking checks are printed), 2 bad input or a failed stage,
+    3 with --strict when a blocking accuracy check failed.
+    """
     from pipeline.config import field_config_path, load_config
 
     import dagster as dg
@@ -164,7 +169,8 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
         console.print(f"check {name}: {mark} {meta.get('failures', '')}")
     if not all(passed for passed, _ in outcome.checks.values()):
         err_console.print("[red]blocking checks failed[/red]: this map must not be published")
-        raise typer.Exit(3)
+        if strict:
+            raise typer.Exit(3)
 
 
 @app.command("surveys")

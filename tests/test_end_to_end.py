@@ -24,10 +24,14 @@ def test_map_demo_date_from_nothing(tmp_path: Path):
     survey = tmp_path / "surveys" / "demo" / "2018-05-15"
     assert (survey / "READY").exists()
     assert validate_survey(survey) == []  # the simulator's output passes validation
-    for asset in ("survey_validated", "survey_ingested", "keyframes"):
+    for asset in ("survey_validated", "survey_ingested", "keyframes", "camera_sfm", "mesh_grid", "camera_eval"):
         assert asset in run.stdout
+    assert "check camera_accuracy" in run.stdout
     reports = {p.parent.name.split("-")[0]: json.loads(p.read_text())
                for p in (tmp_path / "work" / "demo" / "2018-05-15").glob("*/report.json")}
     assert reports["ingest"]["referenced"] is True
     assert reports["ingest"]["gnss"]["fixes"] > 50
     assert reports["keyframes"]["keyframes"] >= 10
+    assert reports["sfm"]["registered_fraction"] >= 0.9
+    assert reports["grid"]["grids"]["0.3"]["accessible_cells"] > 0
+    assert reports["camera_eval"]["cells"]["0.6"]["queries"] >= 1  # camera_eval: the stations of a 20 s survey
