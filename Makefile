@@ -61,8 +61,9 @@ test: setup  ## run the whole test suite (what CI runs)
 test-fast: setup  ## the test suite without the slow end-to-end tests
 	$(PY) -m pytest -q -m "not slow"
 
-bench: setup  ## run the benchmarks, writing JSON under data/bench
-	$(PY) -m bench --out data/bench
+BENCH_PRESET ?=
+bench: setup  ## run the benchmarks, writing JSON under data/bench (BENCH_PRESET=quick for a smoke run)
+	$(PY) -m bench --out data/bench $(if $(BENCH_PRESET),--preset $(BENCH_PRESET))
 
 clean:  ## remove the data folder (surveys, work, maps, dagster home)
 	rm -rf data

@@ -14,6 +14,7 @@ from __future__ import annotations
 import datetime as dt
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -118,6 +119,9 @@ _CTX: Context | None = None
 
 def _init_worker(config_json: str, field_json: str, date_iso: str) -> None:
     global _CTX
+    # A worker spawned from a process that loaded pycolmap inherits glog's failure handler, which
+    # prints a stack trace when the pool ends the worker; the default action ends it quietly.
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     cv2.setNumThreads(1)  # the processes are the parallelism
     _CTX = Context(SimulateConfig.model_validate_json(config_json), FieldConfig.model_validate_json(field_json),
                    dt.date.fromisoformat(date_iso))
