@@ -4,7 +4,18 @@
 import dagster as dg
 
 from pipeline.artefacts import StageResult
-from pipeline.steps import camera_eval_step, grid_step, ingest_step, keyframes_step, sfm_step, validate_step
+from pipeline.steps import (
+    camera_eval_step,
+    gpc_step,
+    grid_step,
+    ingest_step,
+    keyframes_step,
+    lidar_eval_step,
+    plants_step,
+    sfm_step,
+    trajectory_step,
+    validate_step,
+)
 from pipeline.checks import camera_failures
 from workflows.metadata import report_metadata
 from workflows.partitions import surveys
@@ -73,5 +84,37 @@ def camera_accuracy(context: dg.AssetCheckExecutionContext, farmmap: FarmmapReso
     return dg.AssetCheckResult(passed=not failures, metadata={"failures": "; ".join(failures) or "none"})
 
 
-survey_assets = [survey_validated, survey_ingested, keyframes, camera_sfm, mesh_grid, camera_eval]
+@dg.asset(partitions_def=surveys, group_name="lidar", description="Lidar trajectory: kiss-icp odometry fused with wheel odometry and GNSS (gtsam).")
+def lidar_trajectory(context: dg.AssetExecutionContext, farmmap: FarmmapResource,
+                     survey_ingested: StageResult) -> StageResult | None:
+    result = trajectory_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested)
+    return _record(context, result, "survey has no lidar")
+
+
+@dg.asset(partitions_def=surveys, group_name="lidar", description="The general point cloud G-PC of the date.")
+def gpc(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+        lidar_trajectory: StageResult | None) -> StageResult | None:
+    result = gpc_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested, lidar_trajectory)
+    return _record(context, result, "no lidar trajectory")
+
+
+@dg.asset(partitions_def=surveys, group_name="lidar", description="Plants: centre, radius, height, cone.")
+def plants(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+           gpc: StageResult | None) -> StageResult | None:
+    result = plants_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested, gpc)
+    return _record(context, result, "no G-PC")
+
+
+@dg.asset(partitions_def=surveys, group_name="lidar", description="Plant detection, trajectory and L-PC errors against ground truth.")
+def lidar_eval(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+               lidar_trajectory: StageResult | None, plants: StageResult | None,
+               gpc: StageResult | None) -> StageResult | None:
+    result = lidar_eval_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested,
+                             lidar_trajectory, plants, gpc)
+    return _record(context, result, "no lidar map or no ground truth")
+
+
+camera_assets = [keyframes, camera_sfm, mesh_grid, camera_eval]
+lidar_assets = [lidar_trajectory, gpc, plants, lidar_eval]
+survey_assets = [survey_validated, survey_ingested, *camera_assets, *lidar_assets]
 survey_checks = [camera_accuracy]

@@ -48,13 +48,16 @@ def sfm_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyfram
         gnss = dict(gnss_t=np.array([float(r["t"]) for r in rows]),
                     gnss_enu=np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows]),
                     gnss_sigma=np.where(np.isfinite(h_acc), h_acc, config.sfm.gnss_default_sigma_m))
-        rig = _rig(ingest)
-        if "camera" in rig and "gnss" in rig:  # antenna in the camera frame: the GNSS lever arm
+    rig = _rig(ingest)
+    if "camera" in rig:  # base_link origin in the camera frame: odometry distances are base_link distances
+        gnss["base_in_cam"] = np.linalg.inv(rig["camera"])[:3, 3]
+        if "gnss" in rig and "gnss_t" in gnss:  # antenna in the camera frame: the GNSS lever arm
             gnss["lever_arm_cam"] = (np.linalg.inv(rig["camera"]) @ rig["gnss"][:, 3])[:3]
     odo = survey.odometry()
-    if odo is not None and not gnss:
+    if odo is not None:  # metric scale, with GNSS too (config.sfm.scale_source): GNSS bias distorts a free Sim3 scale
         steps = np.hypot(np.diff(odo.x), np.diff(odo.y))
-        gnss.update(odom_t=np.asarray(odo.t), odom_distance_m=np.concatenate([[0.0], np.cumsum(steps)]))
+        gnss.update(odom_t=np.asarray(odo.t), odom_distance_m=np.concatenate([[0.0], np.cumsum(steps)]),
+                    odom_xy=np.column_stack([odo.x, odo.y]))
     with work.writing("sfm", key, config.sfm) as out:
         run = run_sfm(kf, out / "colmap", config.sfm, survey.calibration, **gnss)
         write_model(run.model.reconstruction, out / "sfm")

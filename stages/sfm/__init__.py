@@ -3,7 +3,8 @@
 features.py (SIFT, sequential + GNSS-spatial / vocab-tree matching), mapper.py
 (incremental or global mapper, initial pair by baseline), tiles.py (tiles and
 their Sim3 merge), reconstruct.py (the stage function), sim3.py (robust Sim3),
-georegister.py (GNSS Sim3, odometry scale), io.py (sfm/ model, keyframes.csv),
+georegister.py (GNSS Sim3, odometry scale), drift.py (scale drift
+corrected with odometry), io.py (sfm/ model, keyframes.csv),
 run.py (the adapter a workflow calls).
 
 pycolmap 4.2.1's _core exports its own (zlib-ng) deflate/inflate symbols; if it
@@ -16,6 +17,7 @@ package imports zlib before anything imports pycolmap.
 import zlib  # noqa: F401  (must precede pycolmap: see above)
 
 from stages.sfm.config import SfmConfig
+from stages.sfm.drift import correct_scale_drift
 from stages.sfm.errors import SfmError
 from stages.sfm.georegister import GeoregResult, georegister, not_georegistered, odometry_scale
 from stages.sfm.io import Keyframes, KeyframePose, keyframe_poses, keyframe_rows, read_keyframes, write_model
@@ -26,7 +28,7 @@ from stages.sfm.tiles import merge_tiles, split_tiles
 
 __all__ = [
     "GeoregResult", "KeyframePose", "Keyframes", "RobustFit", "SfmConfig", "SfmError", "SfmModel", "SfmRun",
-    "Similarity", "georegister", "keyframe_poses", "keyframe_rows", "merge_tiles", "model_stats",
+    "Similarity", "correct_scale_drift", "georegister", "keyframe_poses", "keyframe_rows", "merge_tiles", "model_stats",
     "naive_reconstruction", "not_georegistered", "odometry_scale", "read_keyframes", "reconstruct",
     "robust_sim3", "run_sfm", "split_tiles", "umeyama", "write_model",
 ]

@@ -161,6 +161,23 @@ class SfmConfig(BaseModel):
     gnss_max_gap_s: float = Field(
         default=1.0, gt=0, description="A keyframe farther than this in time from a GNSS fix gets no GNSS position (dropouts)."
     )
+    scale_source: Literal["auto", "gnss", "odometry"] = Field(
+        default="auto", description="Where the georegistered model's metric scale comes from. gnss: the free Sim3 scale to "
+        "GNSS. odometry: wheel-odometry distances between keyframes (GNSS then fits rotation and translation only). auto: "
+        "odometry when the survey has it, else GNSS. A slowly varying GNSS bias is correlated along the track, and a free "
+        "scale absorbs it (e.g. 19 % on the 15 m demo field with standard GNSS), while odometry is metric to ~1 %."
+    )
+    drift_correction: bool = Field(
+        default=True, description="With wheel odometry: correct the SfM model's scale drift along the track (stages.sfm.drift): "
+        "the local odometry / SfM distance ratio over a window of keyframes, relative to the global one, rescales the steps "
+        "between keyframes and the points with them."
+    )
+    drift_window_keyframes: int = Field(
+        default=40, ge=3, description="Drift correction: keyframe segments in the moving window of the local scale."
+    )
+    drift_max_correction: float = Field(
+        default=0.15, gt=0, lt=0.5, description="Drift correction: the local correction factor is clipped to 1 +- this."
+    )
     georeg_ransac_iterations: int = Field(default=500, ge=10, description="RANSAC minimal-set trials of the robust Sim3.")
     georeg_min_inliers: int = Field(
         default=3, ge=3, description="Fewer georegistration inliers than this: not georegistered (warning, model unscaled)."

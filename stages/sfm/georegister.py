@@ -48,6 +48,8 @@ class GeoregResult:
     level_prior_used: bool = False
     rotation_std_deg: float | None = None  # GNSS-only 1-sigma of the worst rotation axis
     scale_rel_std: float | None = None  # 1-sigma relative uncertainty of the scale
+    scale_source: str | None = None  # "gnss" or "odometry": where the metric scale came from
+    gnss_scale: float | None = None  # the scale GNSS alone gives (diagnostic when odometry sets it)
     warnings: list[str] = field(default_factory=list)
 
     @property
@@ -84,7 +86,8 @@ class GeoregResult:
                 "residual_median_m": r(self.residual_median_m), "residual_rms_m": r(self.residual_rms_m),
                 "residual_max_m": r(self.residual_max_m), "inlier_fraction": r(self.inlier_fraction),
                 "level_prior_used": self.level_prior_used, "rotation_std_deg": r(self.rotation_std_deg, 3),
-                "scale_rel_std": r(self.scale_rel_std), "warnings": list(self.warnings)}
+                "scale_rel_std": r(self.scale_rel_std), "scale_source": self.scale_source,
+                "gnss_scale": r(self.gnss_scale, 6), "warnings": list(self.warnings)}
 
 
 def _cameras(rec: pycolmap.Reconstruction) -> tuple[list[str], NDArray[np.float64], NDArray[np.float64]]:
@@ -124,8 +127,16 @@ def not_georegistered(rec: pycolmap.Reconstruction, why: str) -> GeoregResult:
 def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[str, float],
                 gnss_t: NDArray[np.float64] | None, gnss_enu: NDArray[np.float64] | None,
                 gnss_sigma: float | NDArray[np.float64] | None, config: SfmConfig,
-                lever_arm_cam: NDArray[np.float64] | None = None) -> GeoregResult:
-    """Fit and apply (in place) the robust Sim3 model -> ENU; gnss_t (N,), gnss_enu (N, 3), gnss_sigma m or (N,)."""
+                lever_arm_cam: NDArray[np.float64] | None = None, odom_t: NDArray[np.float64] | None = None,
+                odom_xy: NDArray[np.float64] | None = None, odom_distance_m: NDArray[np.float64] | None = None,
+                base_in_cam: NDArray[np.float64] | None = None) -> GeoregResult:
+    """Fit and apply (in place) the robust Sim3 model -> ENU; gnss_t (N,), gnss_enu (N, 3), gnss_sigma m or (N,).
+
+    With wheel odometry (odom_t and odom_xy (M, 2) or odom_distance_m (M,)) and config.scale_source "auto" or
+    "odometry", the scale is fixed from odometry (odometry_ratio) and GNSS gives only rotation and translation: a
+    slowly varying GNSS bias is correlated along the track and a free Sim3 scale absorbs it (on a field of some ten
+    metres with standard GNSS, tens of percent), while wheel odometry's distances are metric to about a percent.
+    """
     if gnss_t is None or gnss_enu is None or len(gnss_t) == 0:
         return not_georegistered(reconstruction, "no GNSS")
     names, centres, rots = _cameras(reconstruction)
@@ -148,11 +159,23 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
     if fit is None:
         return not_georegistered(reconstruction, f"no Sim3 agrees with >= {config.georeg_min_inliers} of {len(idx)} GNSS positions")
     transform, inl = fit.transform, fit.inliers
+    fixed_scale: float | None = None
+    result.gnss_scale, result.scale_source = float(transform.scale), "gnss"
+    if config.scale_source != "gnss" and odom_t is not None and (odom_xy is not None or odom_distance_m is not None):
+        odo = odometry_ratio(names, centres, rots, image_times, odom_t, odom_distance_m, config, odom_xy, base_in_cam)
+        if odo is not None:
+            fixed_scale, result.scale_source = odo.scale, "odometry"
+            odo_rel_std = odo.rel_std
+            transform = umeyama(centres[idx][inl], target[inl], weights=1.0 / sigma[inl] ** 2, scale=fixed_scale)
+        else:
+            result.warnings.append("odometry gives no scale (too few keyframe segments with motion): scale from GNSS")
+    if fixed_scale is None and config.scale_source == "odometry":
+        result.warnings.append("scale_source is odometry but there is no usable odometry: scale from GNSS")
     std, axis = rotation_std(transform.apply(centres[idx][inl]), sigma[inl])  # fitted, not noisy, geometry
     result.rotation_std_deg = float(min(np.degrees(std), 180.0))  # 180: not observable at all
     use_level = config.level_prior == "always" or (
         config.level_prior == "auto" and result.rotation_std_deg > config.max_rotation_uncertainty_deg)
-    for _ in range(6 if lever_arm_cam is not None else 2 if use_level else 1):  # fixed point: pose <-> arm, inliers
+    for _ in range(6 if lever_arm_cam is not None else 2 if use_level or fixed_scale is not None else 1):  # fixed point: pose <-> arm, inliers
         goal = target
         if lever_arm_cam is not None:  # GNSS = camera centre + R_enu_cam @ lever arm
             goal = target - np.einsum("ij,kjl,l->ki", transform.R, rots[idx], np.asarray(lever_arm_cam, float))
@@ -163,11 +186,12 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
                 result.warnings.append("level prior not applicable (worst axis near vertical); rotation from GNSS only")
                 use_level = False
             else:
-                transform = refit_given_rotation(centres[idx][inl], goal[inl], levelled, 1.0 / sigma[inl] ** 2)
+                transform = refit_given_rotation(centres[idx][inl], goal[inl], levelled, 1.0 / sigma[inl] ** 2,
+                                                 scale=fixed_scale)
                 result.level_prior_used = True
         if not use_level:
-            if lever_arm_cam is not None:
-                transform = umeyama(centres[idx][inl], goal[inl], weights=1.0 / sigma[inl] ** 2)
+            if lever_arm_cam is not None or fixed_scale is not None:
+                transform = umeyama(centres[idx][inl], goal[inl], weights=1.0 / sigma[inl] ** 2, scale=fixed_scale)
         res = np.linalg.norm(transform.apply(centres[idx]) - goal, axis=1)
         inl = res < thr
         if inl.sum() < config.georeg_min_inliers:
@@ -175,7 +199,13 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
     reconstruction.transform(transform.to_pycolmap())
     fitted = transform.apply(centres[idx][inl])
     q = fitted - fitted.mean(axis=0)
+    # white-noise figure for GNSS: a correlated bias makes the true uncertainty larger (see gnss_scale vs odometry)
     result.scale_rel_std = float(1.0 / np.sqrt(((q**2).sum(axis=1) / sigma[inl] ** 2).sum()))
+    if fixed_scale is not None:
+        result.scale_rel_std = odo_rel_std
+        if abs(result.gnss_scale / fixed_scale - 1.0) > 0.05:
+            result.warnings.append(f"GNSS alone would scale the model by {result.gnss_scale / fixed_scale:.3f} x the "
+                                   "odometry scale (correlated GNSS bias); the odometry scale is used")
     result.georegistered = result.metric = True
     result.source, result.transform = "gnss", transform
     result.residuals_m = {names[i]: float(r) for i, r in zip(idx, res)}
@@ -183,7 +213,7 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
     if result.level_prior_used:
         result.warnings.append(f"GNSS leaves the rotation uncertain ({result.rotation_std_deg:.1f} deg about "
                                f"{np.round(axis, 2).tolist()}): levelled with the no-roll camera prior")
-    if result.scale_rel_std > 0.05:
+    if result.scale_rel_std is not None and result.scale_rel_std > 0.05:
         result.warnings.append(f"scale uncertain: {result.scale_rel_std:.0%} (1 sigma), the track is short for its GNSS noise")
     if inl.mean() < 0.5:
         result.warnings.append(f"only {inl.sum()} of {len(inl)} keyframes agree with GNSS")
@@ -192,35 +222,87 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
     return result
 
 
+@dataclass(eq=False)
+class OdometryRatio:
+    """Metric scale of the model from wheel odometry (odometry distance / SfM distance over keyframe segments)."""
+
+    scale: float
+    rel_std: float | None
+    segments: list[str]  # the later keyframe of each segment used
+    residuals_m: NDArray[np.float64]  # |scale * d_sfm - d_odo| per segment (m)
+    keep: NDArray[np.bool_]  # segment kept (not wheel slip)
+
+
+def odometry_ratio(names: list[str], centres: NDArray[np.float64], rots: NDArray[np.float64],
+                   image_times: Mapping[str, float], odom_t: NDArray[np.float64], odom_distance_m: NDArray[np.float64] | None,
+                   config: SfmConfig, odom_xy: NDArray[np.float64] | None = None,
+                   base_in_cam: NDArray[np.float64] | None = None, min_segment_m: float = 0.05) -> OdometryRatio | None:
+    """Scale from odometry between consecutive registered keyframes; None with fewer than 2 usable segments.
+
+    With odom_xy (N, 2) the odometry distance of a segment is the chord |xy(t1) - xy(t0)| (heading drift does not change
+    a short chord; the arc length would be longer than the SfM chord in turns), else the difference of the cumulative
+    path length odom_distance_m (N,). With base_in_cam (3,) (base_link origin in the camera frame, metres) the SfM
+    segment is measured between base_link positions, which is what wheel odometry measures (the camera, ahead of the
+    axle, sweeps a longer path in turns); the metric offset needs the scale, so it is a fixed point.
+    """
+    have = [i for i in range(len(names)) if names[i] in image_times]
+    have.sort(key=lambda i: image_times[names[i]])
+    if len(have) < 3:
+        return None
+    times = np.array([image_times[names[i]] for i in have], dtype=np.float64)
+    odom_t = np.asarray(odom_t, float)
+    if odom_xy is not None:
+        xy, valid = interpolate_track(times, odom_t, np.asarray(odom_xy, float).reshape(-1, 2), config.gnss_max_gap_s)
+        d_odo = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    elif odom_distance_m is not None:
+        dist, valid = interpolate_track(times, odom_t, np.asarray(odom_distance_m, float), config.gnss_max_gap_s)
+        d_odo = np.diff(dist[:, 0])
+    else:
+        return None
+    c, r = centres[have], rots[have]
+
+    def sfm_segments(scale: float) -> NDArray[np.float64]:
+        p = c if base_in_cam is None else c + np.einsum("kij,j->ki", r, np.asarray(base_in_cam, float)) / scale
+        return np.linalg.norm(np.diff(p, axis=0), axis=1)
+
+    scale, keep, ok, d_sfm = 1.0, None, None, sfm_segments(1.0) if base_in_cam is None else None
+    for it in range(1 if base_in_cam is None else 6):
+        if base_in_cam is not None:
+            d_sfm = sfm_segments(scale) if it else np.linalg.norm(np.diff(c, axis=0), axis=1)
+        assert d_sfm is not None
+        ok = valid[1:] & valid[:-1] & (d_odo > min_segment_m) & (d_sfm > 0)
+        if ok.sum() < 2:
+            return None
+        ratio = d_odo[ok] / d_sfm[ok]
+        med = float(np.median(ratio))
+        mad = 1.4826 * float(np.median(np.abs(ratio - med)))
+        keep = np.abs(ratio - med) <= max(3 * mad, 1e-3 * med)
+        scale = float(d_odo[ok][keep].sum() / d_sfm[ok][keep].sum())
+    assert keep is not None and ok is not None and d_sfm is not None
+    ratio = d_odo[ok] / d_sfm[ok]
+    seg = [names[have[k + 1]] for k in np.flatnonzero(ok)]
+    rel_std = float(np.std(ratio[keep]) / np.sqrt(keep.sum()) / scale) if keep.sum() > 1 else None
+    return OdometryRatio(scale, rel_std, seg, np.abs(scale * d_sfm[ok] - d_odo[ok]), keep)
+
+
 def odometry_scale(reconstruction: pycolmap.Reconstruction, image_times: Mapping[str, float],
-                   odom_t: NDArray[np.float64], odom_distance_m: NDArray[np.float64], config: SfmConfig,
-                   min_segment_m: float = 0.05) -> GeoregResult:
-    """Metric scale (in place) from wheel odometry: cumulative path length odom_distance_m (N,) at odom_t (N,).
+                   odom_t: NDArray[np.float64], odom_distance_m: NDArray[np.float64] | None, config: SfmConfig,
+                   min_segment_m: float = 0.05, odom_xy: NDArray[np.float64] | None = None,
+                   base_in_cam: NDArray[np.float64] | None = None) -> GeoregResult:
+    """Metric scale (in place) from wheel odometry: cumulative path length odom_distance_m (N,) (or positions odom_xy
+    (N, 2)) at odom_t (N,).
 
     Each pair of consecutive registered keyframes gives a ratio odometry
     distance / SfM distance; ratios beyond 3 robust sigmas (wheel slip) are
-    dropped and the scale is the ratio of the kept sums. Not georegistered.
+    dropped and the scale is the ratio of the kept sums (see odometry_ratio). Not georegistered.
     """
-    names, centres, _ = _cameras(reconstruction)
-    have = [i for i in range(len(names)) if names[i] in image_times]
-    have.sort(key=lambda i: image_times[names[i]])
-    times = np.array([image_times[names[i]] for i in have], dtype=np.float64)
-    dist, valid = interpolate_track(times, np.asarray(odom_t, float), np.asarray(odom_distance_m, float), config.gnss_max_gap_s)
-    d_odo = np.diff(dist[:, 0])
-    d_sfm = np.linalg.norm(np.diff(centres[have], axis=0), axis=1) if have else np.zeros(0)
-    ok = valid[1:] & valid[:-1] & (d_odo > min_segment_m) & (d_sfm > 0)
-    if ok.sum() < 2:
-        return not_georegistered(reconstruction, f"only {int(ok.sum())} keyframe segments with odometry motion")
-    ratio = d_odo[ok] / d_sfm[ok]
-    med = float(np.median(ratio))
-    mad = 1.4826 * float(np.median(np.abs(ratio - med)))
-    keep = np.abs(ratio - med) <= max(3 * mad, 1e-3 * med)
-    scale = float(d_odo[ok][keep].sum() / d_sfm[ok][keep].sum())
-    transform = Similarity(scale, np.eye(3), np.zeros(3))
+    names, centres, rots = _cameras(reconstruction)
+    fit = odometry_ratio(names, centres, rots, image_times, odom_t, odom_distance_m, config, odom_xy, base_in_cam,
+                         min_segment_m)
+    if fit is None:
+        return not_georegistered(reconstruction, "fewer than 2 keyframe segments with odometry motion")
+    transform = Similarity(fit.scale, np.eye(3), np.zeros(3))
     reconstruction.transform(transform.to_pycolmap())
-    seg = [names[have[k + 1]] for k in np.flatnonzero(ok)]
-    res = np.abs(scale * d_sfm[ok] - d_odo[ok])
-    return GeoregResult(False, True, "odometry", transform, {n: float(r) for n, r in zip(seg, res)},
-                        {n: bool(b) for n, b in zip(seg, keep)}, len(names),
-                        scale_rel_std=float(np.std(ratio[keep]) / np.sqrt(keep.sum()) / med) if keep.sum() > 1 else None,
+    return GeoregResult(False, True, "odometry", transform, {n: float(r) for n, r in zip(fit.segments, fit.residuals_m)},
+                        {n: bool(b) for n, b in zip(fit.segments, fit.keep)}, len(names), scale_rel_std=fit.rel_std,
                         warnings=["metric scale from wheel odometry; not georegistered (no GNSS): frame is arbitrary"])

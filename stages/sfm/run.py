@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from pipeline.types import Calibration
 from stages.sfm.config import SfmConfig
+from stages.sfm.drift import correct_scale_drift
 from stages.sfm.georegister import GeoregResult, georegister, interpolate_track, not_georegistered, odometry_scale
 from stages.sfm.io import Keyframes
 from stages.sfm.reconstruct import SfmModel, reconstruct
@@ -28,8 +29,14 @@ class SfmRun:
 def run_sfm(keyframes: Keyframes, work_dir: Path, config: SfmConfig, calibration: Calibration | None = None,
             gnss_t: NDArray[np.float64] | None = None, gnss_enu: NDArray[np.float64] | None = None,
             gnss_sigma: float | NDArray[np.float64] | None = None, lever_arm_cam: NDArray[np.float64] | None = None,
-            odom_t: NDArray[np.float64] | None = None, odom_distance_m: NDArray[np.float64] | None = None) -> SfmRun:
-    """reconstruct (GNSS at keyframe times as spatial-matching priors) -> georegister, else odometry scale, else unscaled."""
+            odom_t: NDArray[np.float64] | None = None, odom_distance_m: NDArray[np.float64] | None = None,
+            odom_xy: NDArray[np.float64] | None = None, base_in_cam: NDArray[np.float64] | None = None) -> SfmRun:
+    """reconstruct (GNSS at keyframe times as spatial-matching priors) -> georegister, else odometry scale, else unscaled.
+
+    Odometry (odom_t with odom_xy (M, 2) positions and/or odom_distance_m (M,) path length) sets the metric scale with
+    or without GNSS (config.scale_source); base_in_cam (3,) is the base_link origin in the camera frame (the inverse
+    camera mount), so that SfM distances are measured where the wheels are.
+    """
     positions: dict[str, NDArray[np.float64]] | None = None
     sigmas: dict[str, float] = {}
     if gnss_t is not None and gnss_enu is not None and len(gnss_t):
@@ -42,10 +49,15 @@ def run_sfm(keyframes: Keyframes, work_dir: Path, config: SfmConfig, calibration
                   for i, n in enumerate(keyframes.names) if ok[i]}
     model = reconstruct(keyframes.image_dir, keyframes.names, work_dir, config, calibration, positions, sigmas)
     rec = model.reconstruction
+    if config.drift_correction and odom_t is not None and (odom_xy is not None or odom_distance_m is not None):
+        model.report["drift_correction"] = correct_scale_drift(rec, keyframes.times, odom_t, odom_xy, odom_distance_m,
+                                                               config, base_in_cam)
     if positions:
-        geo = georegister(rec, keyframes.times, gnss_t, gnss_enu, gnss_sigma, config, lever_arm_cam)
-    elif odom_t is not None and odom_distance_m is not None:
-        geo = odometry_scale(rec, keyframes.times, odom_t, odom_distance_m, config)
+        geo = georegister(rec, keyframes.times, gnss_t, gnss_enu, gnss_sigma, config, lever_arm_cam,
+                          odom_t, odom_xy, odom_distance_m, base_in_cam)
+    elif odom_t is not None and (odom_distance_m is not None or odom_xy is not None):
+        geo = odometry_scale(rec, keyframes.times, odom_t, odom_distance_m, config, odom_xy=odom_xy,
+                             base_in_cam=base_in_cam)
     else:
         geo = not_georegistered(rec, "no GNSS and no odometry")
     return SfmRun(model, geo)

@@ -63,10 +63,12 @@ class RobustFit:
 
 
 def umeyama(src: NDArray[np.float64], dst: NDArray[np.float64], with_scale: bool = True,
-            weights: NDArray[np.float64] | None = None) -> Similarity:
+            weights: NDArray[np.float64] | None = None, scale: float | None = None) -> Similarity:
     """Least-squares similarity dst ~ s R src + t from (N, 3) point pairs, N >= 3 (Umeyama 1991, eq. 40-42).
 
     `weights` (N,), e.g. 1 / sigma^2, make it the weighted least-squares fit.
+    `scale`, when given, is held fixed (known from elsewhere, e.g. odometry):
+    only R and t are fitted (the rotation does not depend on the scale).
     """
     src, dst = np.asarray(src, dtype=np.float64), np.asarray(dst, dtype=np.float64)
     w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=np.float64)
@@ -80,20 +82,22 @@ def umeyama(src: NDArray[np.float64], dst: NDArray[np.float64], with_scale: bool
     if np.linalg.det(u) * np.linalg.det(vt) < 0:
         signs[2] = -1.0
     R = u @ np.diag(signs) @ vt
-    scale = float((d * signs).sum() / var_s) if with_scale and var_s > 0 else 1.0
-    return Similarity(scale, R, mu_d - scale * R @ mu_s)
+    if scale is None:
+        scale = float((d * signs).sum() / var_s) if with_scale and var_s > 0 else 1.0
+    return Similarity(float(scale), R, mu_d - scale * R @ mu_s)
 
 
 def refit_given_rotation(src: NDArray[np.float64], dst: NDArray[np.float64], R: NDArray[np.float64],
-                         weights: NDArray[np.float64] | None = None) -> Similarity:
-    """(Weighted) least-squares scale and translation of dst ~ s R src + t with R held fixed."""
+                         weights: NDArray[np.float64] | None = None, scale: float | None = None) -> Similarity:
+    """(Weighted) least-squares scale and translation of dst ~ s R src + t with R (and `scale`, if given) held fixed."""
     w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=np.float64)
     w = w / w.sum()
     mu_s, mu_d = w @ src, w @ dst
     xs, xd = (src - mu_s) @ R.T, dst - mu_d
     denom = float(w @ (xs**2).sum(axis=1))
-    scale = float(w @ (xs * xd).sum(axis=1) / denom) if denom > 0 else 1.0
-    return Similarity(scale, R, mu_d - scale * R @ mu_s)
+    if scale is None:
+        scale = float(w @ (xs * xd).sum(axis=1) / denom) if denom > 0 else 1.0
+    return Similarity(float(scale), R, mu_d - scale * R @ mu_s)
 
 
 def _residuals(fit: Similarity, src: NDArray[np.float64], dst: NDArray[np.float64]) -> NDArray[np.float64]:

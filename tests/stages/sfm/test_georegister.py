@@ -127,3 +127,36 @@ def test_interpolate_track_marks_gaps():
     np.testing.assert_array_equal(ok, [True, True, False, True, False])
     v1, ok1 = interpolate_track(np.array([3.0, 4.0]), np.array([3.0]), np.array([[7.0]]), 1.0)
     assert ok1.tolist() == [True, False] and v1[0, 0] == 7.0
+
+
+def test_odometry_fixes_the_scale_that_a_correlated_gnss_bias_distorts(T_true):
+    """A slowly varying GNSS bias is correlated with position on a small field: the free Sim3 scale absorbs it."""
+    rng = np.random.default_rng(5)
+    centres, rots, times = serpentine()
+    names = [f"{i:06d}.png" for i in range(len(centres))]
+    image_times = dict(zip(names, times))
+    gt, genu = gnss_track(centres, times, 0.3, rng)
+    mean = centres.mean(axis=0)
+    genu = genu + 0.2 * (genu - mean) * [1.0, 1.0, 0.0]  # a bias growing along the track: GNSS looks 20 % larger
+    odom_xy = np.column_stack([np.interp(gt, times, centres[:, k]) for k in range(2)]) * 0.995  # wheel radius -0.5 %
+    rec = model_from_enu(centres, rots, T_true)
+    free = georegister(rec, image_times, gt, genu, 0.3, SfmConfig(scale_source="gnss"), odom_t=gt, odom_xy=odom_xy)
+    assert free.scale_source == "gnss" and free.scale == pytest.approx(1.2 * T_true.scale, rel=0.03)
+    rec = model_from_enu(centres, rots, T_true)
+    res = georegister(rec, image_times, gt, genu, 0.3, SfmConfig(), odom_t=gt, odom_xy=odom_xy)
+    assert res.georegistered and res.metric and res.scale_source == "odometry"
+    assert res.scale == pytest.approx(T_true.scale, rel=0.01)
+    assert res.gnss_scale == pytest.approx(free.scale, rel=1e-6)
+    assert any("correlated GNSS bias" in w for w in res.warnings)
+    assert res.report()["scale_source"] == "odometry"
+
+
+def test_odometry_scale_measures_base_link_chords(T_true):
+    """Odometry measures base_link; the camera is ahead of the axle, so its chords differ in turns."""
+    centres, rots, times = serpentine(20, row_gap=1.0)
+    base_in_cam = np.array([0.0, 0.6, -0.8])  # base_link below and behind the camera (camera frame)
+    base = centres + np.einsum("kij,j->ki", rots, base_in_cam)
+    rec = model_from_enu(centres, rots, T_true)
+    res = odometry_scale(rec, dict(zip([f"{i:06d}.png" for i in range(len(centres))], times)), times, None, SfmConfig(),
+                         odom_xy=base[:, :2], base_in_cam=base_in_cam)
+    assert res.metric and res.scale == pytest.approx(T_true.scale, rel=1e-6)

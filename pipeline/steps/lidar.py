@@ -1,0 +1,319 @@
+"""Lidar-map steps: fused trajectory, G-PC, plants, and the lidar evaluation (see pipeline.steps).
+
+Decisions made here (tell the stage owners, not the stages):
+- trajectory: kiss-icp runs on the 3-D 'cloud' sweeps of one sensor (the first seen); the pose keys are its pose
+  times. Only 2-D scans: keys are the wheel odometry times thinned to >= 0.1 s, fused with GNSS (no kiss-icp).
+- G-PC: every sweep (3-D and 2-D) goes through stages.trajectory.assemble_pushbroom, which places each point by the
+  fused pose at its own firing time (the deskew, in field ENU) with the mount of rig.json; its range limits
+  (trajectory.pushbroom) apply to the 3-D sweeps too. Each chunk is voxel-downsampled (open3d) at half the G-PC
+  voxel before concatenation, so memory is bounded by the area covered, not by the survey length.
+- stages.gpc has no reader: gpc.ply (MAP_FORMAT.md) holds points and normals; the ground labels and the SMRF DEM
+  that plant detection and L-PC need are kept beside it in ground.npz.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import time
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.artefacts import StageResult, stage_key, write_report
+from pipeline.config import FarmmapConfig
+from pipeline.field import FieldConfig
+from pipeline.steps.common import SurveyRef, read_csv, write_csv
+from pipeline.survey import open_survey
+from pipeline.types import Rig, SensorMount, Trajectory
+
+F64 = NDArray[np.float64]
+DEFAULT_MATCH_RADIUS_M = 0.1  # PlantsConfig has no match radius (checked): evaluation uses this one
+LPC_GUESS_OFFSET_M, LPC_GUESS_YAW_DEG = 0.3, 3.0  # perturbation of the true pose standing for a GNSS/odometry guess
+TRAJECTORY_HEADER = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
+
+
+def _rig(ingest: StageResult) -> Rig:
+    raw = json.loads((ingest.path / "rig.json").read_text())
+    return Rig({k: SensorMount(frame=k, topic=None, T_base_sensor=np.asarray(v, float)) for k, v in raw.items()})
+
+
+def _field(ingest: StageResult) -> FieldConfig:
+    return FieldConfig.model_validate_json((ingest.path / "field.json").read_text())
+
+
+def _frame(ingest: StageResult):  # -> geodesy.LocalFrame | None
+    from pipeline import geodesy
+
+    field = _field(ingest)
+    o = field.origin
+    return geodesy.LocalFrame(o.lat, o.lon, o.alt) if o is not None and field.referenced else None
+
+
+def _gnss(ingest: StageResult, config: FarmmapConfig):  # -> stages.trajectory.GnssEnu | None
+    """Fixes of ingest's gnss_enu.csv with per-axis sigmas (h_acc_m, else fusion.gnss_sigma_m)."""
+    from stages.trajectory import GnssEnu
+    from stages.trajectory.inputs import FREE_SIGMA_M
+
+    path = ingest.path / "gnss_enu.csv"
+    if not path.exists():
+        return None
+    rows = read_csv(path)
+    if not rows:
+        return None
+    a = np.array([[float(r[k]) for k in ("t", "x", "y", "z", "h_acc_m")] for r in rows])
+    f = config.trajectory.fusion
+    h = np.where(np.isfinite(a[:, 4]) & (a[:, 4] > 0), a[:, 4], f.gnss_sigma_m)
+    up = np.isfinite(a[:, 3])
+    sigma = np.stack([h, h, np.where(up, h * f.gnss_vertical_factor, FREE_SIGMA_M)], 1)
+    return GnssEnu(a[:, 0], np.column_stack([a[:, 1:3], np.where(up, a[:, 3], 0.0)]), sigma)
+
+
+def _quat_wxyz(R: F64) -> F64:
+    from scipy.spatial.transform import Rotation
+
+    q = Rotation.from_matrix(R).as_quat()  # (N, 4) x y z w
+    return np.column_stack([q[:, 3], q[:, :3]])
+
+
+def read_trajectory(result: StageResult) -> Trajectory:
+    """The fused base_link trajectory (field ENU) of a trajectory result."""
+    from scipy.spatial.transform import Rotation
+
+    a = np.array([[float(r[k]) for k in TRAJECTORY_HEADER] for r in read_csv(result.path / "trajectory.csv")])
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(a[:, [5, 6, 7, 4]]).as_matrix()
+    T[:, :3, 3] = a[:, 1:4]
+    return Trajectory(t=a[:, 0], T_world_base=T)
+
+
+def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult) -> StageResult | None:
+    """Sweeps -> kiss-icp (3-D clouds) fused with wheel odometry and GNSS in gtsam; trajectory.csv, posegraph.g2o."""
+    from stages.trajectory import fuse_trajectory, kiss_icp_odometry, se3, with_disagreement, write_g2o
+
+    survey = open_survey(ref.path, config.validate_, validate=False)
+    if not survey.has_lidar:
+        return None
+    work = ref.work()
+    key = stage_key("trajectory", config.trajectory, {"ingest": ingest.ref})
+    if (done := work.result("trajectory", key)) is not None:
+        return done
+    started = time.perf_counter()
+    rig, wheel, gnss = _rig(ingest), survey.odometry(), _gnss(ingest, config)
+    counts: Counter[str] = Counter()
+
+    def counted(sweeps):
+        for s in sweeps:
+            counts[f"{s.kind}:{s.sensor}"] += 1
+            yield s
+    stream = counted(survey.iter_sweeps())
+    first = next((s for s in stream if s.kind == "cloud"), None)  # only 2-D scans: the stream is used up here
+    lidar = sensor = None
+    if first is not None:
+        sensor = first.sensor
+        lidar = kiss_icp_odometry((s for s in itertools.chain([first], stream) if s.kind == "cloud" and s.sensor == sensor),
+                                  config.trajectory)
+        if wheel is not None:
+            lidar = with_disagreement(lidar, wheel.t, se3.pose2(wheel.x, wheel.y, wheel.yaw), rig[sensor].T_base_sensor,
+                                      config.trajectory)
+        keys = lidar.t
+    elif wheel is not None:
+        keys = wheel.t[np.concatenate([[0], np.flatnonzero(np.diff(np.floor(wheel.t / 0.1)) > 0) + 1])]
+    else:
+        return None  # no 3-D lidar and no wheel odometry: nothing to chain the GNSS fixes with
+    fused = fuse_trajectory(keys, config.trajectory, lidar=lidar, T_base_lidar=rig[sensor].T_base_sensor if sensor else None,
+                            wheel=wheel, gnss=gnss, gnss_lever_arm=rig["gnss"].T_base_sensor[:3, 3] if "gnss" in rig else None)
+    P, q = fused.T_world_base[:, :3, 3], _quat_wxyz(fused.T_world_base[:, :3, :3])
+    with work.writing("trajectory", key, config.trajectory) as out:
+        write_csv(out / "trajectory.csv", TRAJECTORY_HEADER,
+                  [(f"{t:.6f}", *(f"{v:.5f}" for v in p), *(f"{v:.8f}" for v in qq)) for t, p, qq in zip(fused.t, P, q)])
+        assert fused.graph is not None and fused.values is not None
+        g2o = write_g2o(fused.graph, fused.values, out / "posegraph.g2o")
+        report = {"sweeps": dict(counts), "odometry_sensor": sensor, "source": "kiss_icp" if lidar else "wheel",
+                  "n_keys": len(keys), "n_wheel": 0 if wheel is None else len(wheel.t), "n_gnss": 0 if gnss is None else len(gnss),
+                  "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o}
+        write_report(out, report, started)
+    return work.result("trajectory", key)
+
+
+def _voxel(points: F64, voxel_m: float) -> F64:
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    return np.asarray(pcd.voxel_down_sample(voxel_m).points)
+
+
+def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, trajectory: StageResult | None) -> StageResult | None:
+    """All sweeps placed by the fused trajectory (per-point time) -> build_gpc; gpc.ply, gpc.laz, gpc.png, ground.npz."""
+    from stages.gpc import build_gpc
+    from stages.gpc.io import write_laz, write_picture, write_ply
+    from stages.trajectory import PushbroomReport, assemble_pushbroom
+
+    if trajectory is None:
+        return None
+    work = ref.work()
+    key = stage_key("gpc", {"gpc": config.gpc.model_dump(mode="json"), "pushbroom": config.trajectory.pushbroom.model_dump(
+        mode="json")}, {"ingest": ingest.ref, "trajectory": trajectory.ref})
+    if (done := work.result("gpc", key)) is not None:
+        return done
+    started = time.perf_counter()
+    survey = open_survey(ref.path, config.validate_, validate=False)
+    pre_voxel = config.gpc.voxel_size_m / 2
+    placed, chunks, n_chunks = PushbroomReport(), [], 0
+    poses = read_trajectory(trajectory)  # frozen Trajectory: TimedPoses declares settable attributes
+    for chunk in assemble_pushbroom(survey.iter_sweeps(), poses, _rig(ingest), config.trajectory, placed):  # type: ignore[arg-type]
+        chunks.append(_voxel(chunk, pre_voxel))
+        n_chunks += 1
+    gpc = build_gpc(np.concatenate(chunks) if chunks else np.zeros((0, 3)), config.gpc)
+    frame = _frame(ingest)
+    with work.writing("gpc", key, config.gpc) as out:
+        write_ply(gpc, out / "gpc.ply")
+        if frame is not None:
+            write_laz(gpc, out / "gpc.laz", frame)
+        renderer = write_picture(gpc, out / "gpc.png")
+        g = gpc.ground
+        np.savez_compressed(out / "ground.npz", is_ground=gpc.is_ground, origin_xy=g.origin_xy, cell_m=g.cell_m,
+                            dem=g.dem, slope=g.slope)
+        write_report(out, {**gpc.report, "assembly": vars(placed), "n_chunks": n_chunks, "chunk_voxel_m": pre_voxel,
+                           "n_after_chunk_voxel": int(sum(len(c) for c in chunks)), "laz": frame is not None,
+                           "picture_renderer": renderer}, started)
+    return work.result("gpc", key)
+
+
+def load_gpc(result: StageResult):  # -> stages.gpc.Gpc
+    """The G-PC of a gpc result: points and normals from gpc.ply, ground labels and DEM from ground.npz."""
+    import open3d as o3d
+
+    from stages.gpc import Gpc, GroundModel
+
+    pcd = o3d.io.read_point_cloud(result.path / "gpc.ply")
+    z = np.load(result.path / "ground.npz")
+    ground = GroundModel(z["origin_xy"], float(z["cell_m"]), z["dem"], z["slope"])
+    return Gpc(np.asarray(pcd.points, float), np.asarray(pcd.normals, float), z["is_ground"].astype(bool), ground)
+
+
+def plants_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, gpc: StageResult | None) -> StageResult | None:
+    """The G-PC -> detect_plants; plants.csv (first/last seen = the survey date), plants.geojson."""
+    from stages.plants import detect_plants, write_plants_csv, write_plants_geojson
+
+    if gpc is None:
+        return None
+    work = ref.work()
+    key = stage_key("plants", config.plants, {"gpc": gpc.ref, "ingest": ingest.ref})
+    if (done := work.result("plants", key)) is not None:
+        return done
+    started = time.perf_counter()
+    report: dict[str, object] = {}
+    plants = detect_plants(load_gpc(gpc), config.plants, report)
+    frame = _frame(ingest)
+    with work.writing("plants", key, config.plants) as out:
+        write_plants_csv(plants, out / "plants.csv", ref.date)
+        if frame is not None:
+            write_plants_geojson(plants, out / "plants.geojson", frame, ref.date)
+        write_report(out, {**report, "geojson": frame is not None, "date": ref.date}, started)
+    return work.result("plants", key)
+
+
+@dataclass(frozen=True)
+class _MappedPlant:  # what evaluate_plants reads of a stages.plants.Plant, as plants.csv gives it back
+    plant_id: str
+    x: float
+    y: float
+    radius_m: float
+    height_m: float
+
+
+def _perturbed(T: F64, rng: np.random.Generator) -> F64:
+    """T moved by LPC_GUESS_OFFSET_M horizontally and turned by LPC_GUESS_YAW_DEG, in random directions."""
+    a, yaw = rng.uniform(0, 2 * np.pi), np.deg2rad(LPC_GUESS_YAW_DEG) * rng.choice([-1.0, 1.0])
+    Rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+    G = T.copy()
+    G[:3, :3] = Rz @ T[:3, :3]
+    G[:2, 3] += LPC_GUESS_OFFSET_M * np.array([np.cos(a), np.sin(a)])
+    return G
+
+
+def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, truth_to_map: F64) -> dict[str, object]:
+    """Each query sweep (base_link frame by its mount) localised in the G-PC from its true pose (in the map frame)
+    perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG: the guess stands for the GNSS/odometry prior."""
+    from pipeline.survey.clouds import default_lidar_sensor, read_las_cloud, read_open3d_cloud
+    from stages.lpc import localize_lpc, pose_error
+
+    rig, cloud, rng, rows = _rig(ingest), load_gpc(gpc), np.random.default_rng(0), []
+    for q in survey.query_sweeps():
+        sensor = q.sensor or default_lidar_sensor(rig)
+        if q.T_world_base is None or sensor is None or sensor not in rig:
+            continue
+        pts = (read_las_cloud if q.path.suffix.lower() in (".las", ".laz") else read_open3d_cloud)(q.path)
+        pts = pts[np.isfinite(pts).all(1)] @ rig[sensor].T_base_sensor[:3, :3].T + rig[sensor].T_base_sensor[:3, 3]
+        T_true = truth_to_map @ np.asarray(q.T_world_base)
+        res = localize_lpc(pts, cloud, _perturbed(T_true, rng), config.lpc)
+        mm, deg = pose_error(res.T_map_local, T_true)
+        rows.append({"file": q.path.name, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason})
+    ok = [r["error_mm"] for r in rows if r["ok"]]
+    out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": len(ok)}
+    if ok:
+        out.update(lpc_error_median_mm=float(np.median(ok)), lpc_error_max_mm=float(np.max(ok)))
+    return out
+
+
+def _truth_to_map(trajectory: StageResult, truth_trajectory: Trajectory) -> tuple[F64, dict[str, float]]:
+    """Truth -> map transform (4, 4): heading + translation fitted on the trajectory (2-D Kabsch, no scale; a short
+    straight path does not fix roll about itself, so no 3-D fit) and the RMSEs (cm). rmse_cm is the georeferenced
+    error (GNSS-limited offset included), rmse_aligned_cm the error left after the fit."""
+    from stages.trajectory import se3
+    from stages.trajectory.inputs import align_2d
+
+    fused, gt_t = read_trajectory(trajectory), np.asarray(truth_trajectory.t)
+    inside = (gt_t >= fused.t[0]) & (gt_t <= fused.t[-1])
+    est = se3.interpolate(fused.t, fused.T_world_base, gt_t[inside])[:, :3, 3]
+    true = np.asarray(truth_trajectory.T_world_base)[inside, :3, 3]
+    A, _ = align_2d(true, est, np.full(len(est), 0.01), iterations=1)
+    rms = lambda d: float(np.sqrt(np.mean(np.sum(d**2, 1)))) * 100  # noqa: E731
+    return A, {"n": int(inside.sum()), "rmse_cm": rms(est - true), "rmse_horizontal_cm": rms((est - true)[:, :2]),
+               "rmse_aligned_cm": rms(est - se3.transform(A, true)), "max_cm": float(np.linalg.norm(est - true, axis=1).max()) * 100,
+               "offset_m": float(np.linalg.norm(A[:3, 3])), "yaw_deg": float(np.degrees(np.arctan2(A[1, 0], A[0, 0])))}
+
+
+def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, trajectory: StageResult | None,
+                    plants: StageResult | None, gpc: StageResult | None = None) -> StageResult | None:
+    """metrics.json (MAP_FORMAT.md lidar keys): plants against ground truth, trajectory RMSE, L-PC when gpc is given.
+
+    As camera_eval does, the truth is moved into the map frame by the rigid fit of the trajectory to the true one
+    before plants and L-PC are scored (the map's GNSS georeferencing error is reported apart, as rmse_cm and the
+    georeferenced plant figures)."""
+    from dataclasses import replace
+
+    from stages.plants import evaluate_plants
+
+    if trajectory is None or plants is None:
+        return None
+    survey = open_survey(ref.path, config.validate_, validate=False)
+    truth = survey.ground_truth()
+    if truth is None or truth.trajectory is None:
+        return None
+    work = ref.work()
+    inputs = {"trajectory": trajectory.ref, "plants": plants.ref, **({"gpc": gpc.ref} if gpc else {})}
+    key = stage_key("lidar_eval", {"lpc": config.lpc.model_dump(mode="json"), "match_radius_m": DEFAULT_MATCH_RADIUS_M}, inputs)
+    if (done := work.result("lidar_eval", key)) is not None:
+        return done
+    started = time.perf_counter()
+    A, traj = _truth_to_map(trajectory, truth.trajectory)
+    mapped = [_MappedPlant(r["plant_id"], float(r["x"]), float(r["y"]), float(r["radius_m"]), float(r["height_m"]))
+              for r in read_csv(plants.path / "plants.csv")]
+    moved = [replace(g, x=float(A[0, :2] @ (g.x, g.y) + A[0, 3]), y=float(A[1, :2] @ (g.x, g.y) + A[1, 3])) for g in truth.plants]
+    ev = evaluate_plants(mapped, moved, DEFAULT_MATCH_RADIUS_M)  # type: ignore[arg-type]  # duck-typed Plant
+    metrics: dict[str, object] = {k: ev[k] for k in ("plant_precision", "plant_recall", "plant_f1", "centre_error_median_cm",
+                                  "radius_error_median_cm", "height_error_median_cm") if k in ev}
+    report: dict[str, object] = {"plants": ev, "match_radius_m": DEFAULT_MATCH_RADIUS_M, "match_radius_from": "default",
+                                 "plants_georeferenced": evaluate_plants(mapped, truth.plants, DEFAULT_MATCH_RADIUS_M),  # type: ignore[arg-type]
+                                 "trajectory": traj, "truth_to_map": A}
+    if gpc is not None:
+        report["lpc"] = lpc = _lpc(survey, ingest, gpc, config, A)
+        metrics.update({k: v for k, v in lpc.items() if k.startswith("lpc_")})
+    with work.writing("lidar_eval", key, config.lpc) as out:
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))  # the date's "lidar" block, as camera_eval
+        write_report(out, {**report, "metrics": metrics}, started)
+    return work.result("lidar_eval", key)
