@@ -10,8 +10,7 @@ from numpy.typing import NDArray
 from pipeline import geodesy
 from pipeline.artefacts import StageResult, stage_key, write_report
 from pipeline.config import FarmmapConfig
-from pipeline.field import FieldConfig
-from pipeline.steps.common import SurveyRef, read_csv, write_csv
+from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
 from pipeline.survey import open_survey
 
 def grid_name(cell_size_m: float) -> str:
@@ -22,9 +21,6 @@ def grid_name(cell_size_m: float) -> str:
 def _rig(ingest: StageResult) -> dict[str, NDArray[np.float64]]:
     return {k: np.asarray(v, float) for k, v in json.loads((ingest.path / "rig.json").read_text()).items()}
 
-
-def _field(ingest: StageResult) -> FieldConfig:
-    return FieldConfig.model_validate_json((ingest.path / "field.json").read_text())
 
 
 def sfm_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyframes: StageResult | None) -> StageResult | None:
@@ -94,7 +90,7 @@ def grid_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: S
     if (done := work.result("grid", key)) is not None:
         return done
     started = time.perf_counter()
-    field = _field(ingest)
+    field = field_of(ingest)
     positions, rotations, times = _camera_poses(sfm)
     rig = _rig(ingest)
     base = None

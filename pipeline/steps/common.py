@@ -6,7 +6,7 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.artefacts import WorkArea
+from pipeline.artefacts import StageResult, WorkArea
 from pipeline.config import field_config_path
 from pipeline.field import FieldConfig
 
@@ -48,3 +48,8 @@ def write_csv(path: Path, header: list[str], rows: list[tuple[object, ...]]) -> 
 def read_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
+
+
+def field_of(ingest: StageResult) -> FieldConfig:
+    """The field config that ingest resolved for the survey (origin filled in from GNSS where needed)."""
+    return FieldConfig.model_validate_json((ingest.path / "field.json").read_text())

@@ -24,8 +24,7 @@ from numpy.typing import NDArray
 
 from pipeline.artefacts import StageResult, stage_key, write_report
 from pipeline.config import FarmmapConfig
-from pipeline.field import FieldConfig
-from pipeline.steps.common import SurveyRef, read_csv, write_csv
+from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
 from pipeline.survey import open_survey
 from pipeline.types import Rig, SensorMount, Trajectory
 
@@ -40,14 +39,11 @@ def _rig(ingest: StageResult) -> Rig:
     return Rig({k: SensorMount(frame=k, topic=None, T_base_sensor=np.asarray(v, float)) for k, v in raw.items()})
 
 
-def _field(ingest: StageResult) -> FieldConfig:
-    return FieldConfig.model_validate_json((ingest.path / "field.json").read_text())
-
 
 def _frame(ingest: StageResult):  # -> geodesy.LocalFrame | None
     from pipeline import geodesy
 
-    field = _field(ingest)
+    field = field_of(ingest)
     o = field.origin
     return geodesy.LocalFrame(o.lat, o.lon, o.alt) if o is not None and field.referenced else None
 
