@@ -182,6 +182,57 @@ def list_surveys(root: Annotated[Path, typer.Option(help="Surveys root.")] = Pat
         console.print(f"{field} {day} {'READY' if ready else 'incomplete'} {path}")
 
 
+@app.command()
+def route(start: Annotated[str, typer.Option("--from", help="A destination name or 'x,y' in field ENU.")],
+          goal: Annotated[str, typer.Option("--to", help="A destination name or 'x,y' in field ENU.")],
+          date: Annotated[str, typer.Option(help="Survey date whose mesh grid to route on.")],
+          field: Annotated[str, typer.Option(help="Field name.")] = "demo",
+          cell: Annotated[float, typer.Option(help="Cell size in metres.")] = 0.3,
+          work: Annotated[Path, typer.Option(help="Stage results root.")] = Path("data/work"),
+          picture: Annotated[Optional[Path], typer.Option(help="Where to draw the route (PNG).")] = None) -> None:
+    """Shortest 8-connected route between two places on a date's mesh grid; prints the cells, draws the route.
+
+    Until map versions are published from the DAG, the grid is the newest mesh grid built for the date.
+    """
+    from pipeline.errors import InputError
+    from stages.grid import cell_of, shortest_route
+    from stages.grid import io as grid_io
+    from stages.grid.picture import write_png
+
+    results = sorted((work / field / date).glob("grid-*/grid"), key=lambda p: p.stat().st_mtime)
+    if not results:
+        raise InputError(f"{work / field / date}: no mesh grid built for this date (run farmmap map --date {date})")
+    folder = results[-1]
+    path = folder / f"occupancy_{round(cell * 100)}cm.json"
+    if not path.exists():
+        raise InputError(f"{path}: no grid of {cell} m cells")
+    grid = grid_io.read_grid_json(path)
+    places = json.loads((folder.parent / "destinations.json").read_text()).get(grid.key, {})
+
+    def cell_for(text: str) -> tuple[int, int]:
+        if text in places:
+            return places[text]["row"], places[text]["col"]
+        try:
+            x, y = (float(v) for v in text.split(","))
+        except ValueError:
+            raise InputError(f"--from/--to {text!r}: not a destination ({', '.join(sorted(places))}) nor x,y") from None
+        return cell_of(grid, np.array([x, y]))
+
+    import numpy as np
+
+    result = shortest_route(grid, cell_for(start), cell_for(goal))
+    out = {"ok": result.ok, "cell_size_m": grid.cell_size_m, "length_m": None if not result.ok else round(result.length_m, 3),
+           "cells": [list(c) for c in result.cells], "grid": str(path)}
+    if not result.ok:
+        out["reason"] = result.reason
+    if picture is not None and result.ok:
+        write_png(grid, picture, route=result, destinations={n: (p["row"], p["col"]) for n, p in places.items()})
+        out["picture"] = str(picture)
+    console.print_json(json.dumps(out))
+    if not result.ok:
+        raise typer.Exit(1)
+
+
 StoreRoot = Annotated[str, typer.Option("--store", help="Map store root (a folder or an fsspec URL).")]
 FieldName = Annotated[str, typer.Option("--field", help="Field name.")]
 
