@@ -238,6 +238,19 @@ FieldName = Annotated[str, typer.Option("--field", help="Field name.")]
 
 
 @app.command()
+def localize(image: Annotated[Path, typer.Option("--image", help="Query image (PNG/JPEG).")],
+             field: FieldName = "demo", store: StoreRoot = "data/maps",
+             version: Annotated[str, typer.Option(help="Map version, or latest.")] = "latest") -> None:
+    """Localise a query image in a published map version; prints the localisation answer JSON."""
+    from pipeline.localize import localize_image
+
+    answer = localize_image(store, field, image, version)
+    print(json.dumps(answer))
+    if not answer["ok"]:
+        raise typer.Exit(1)
+
+
+@app.command()
 def versions(field: FieldName = "demo", store: StoreRoot = "data/maps") -> None:
     """List the published versions of a field, newest last, with their parents and dates."""
     from pipeline.store import MapStore

@@ -35,3 +35,12 @@ def test_map_demo_date_from_nothing(tmp_path: Path):
     assert reports["sfm"]["registered_fraction"] >= 0.9
     assert reports["grid"]["grids"]["0.3"]["accessible_cells"] > 0
     assert reports["camera_eval"]["cells"]["0.6"]["queries"] >= 1  # camera_eval: the stations of a 20 s survey
+    # the checks passed, so the date was published, and a robot can localise a query image in it
+    assert "check camera_accuracy: passed" in run.stdout
+    loc = subprocess.run([sys.executable, "-m", "pipeline.cli", "localize", "--store", str(tmp_path / "maps"),
+                          "--image", str(survey / "queries" / "images" / "S02.png")],
+                         capture_output=True, text=True, env=env, timeout=300)
+    assert loc.returncode == 0, loc.stdout + loc.stderr[-2000:]
+    answer = json.loads(loc.stdout)
+    assert answer["ok"] and answer["map_version"] == "v0001" and set(answer["cell"]) == {"0.3", "0.6"}
+    assert 0 <= answer["direction"] <= 7

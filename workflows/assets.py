@@ -12,6 +12,7 @@ from pipeline.steps import (
     keyframes_step,
     lidar_eval_step,
     plants_step,
+    publish_step,
     sfm_step,
     trajectory_step,
     validate_step,
@@ -114,7 +115,20 @@ def lidar_eval(context: dg.AssetExecutionContext, farmmap: FarmmapResource, surv
     return _record(context, result, "no lidar map or no ground truth")
 
 
+@dg.asset(partitions_def=surveys, group_name="publish",
+          description="The date's map published as a new immutable version of the map store (after the blocking checks).")
+def map_version(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+                keyframes: StageResult | None, camera_sfm: StageResult | None, mesh_grid: StageResult | None,
+                camera_eval: StageResult | None, plants: StageResult | None, gpc: StageResult | None,
+                lidar_eval: StageResult | None) -> str | None:
+    name = publish_step(farmmap.survey(context.partition_key), farmmap.config(), farmmap.store_root, survey_ingested,
+                        keyframes, camera_sfm, mesh_grid, camera_eval, plants, gpc, lidar_eval)
+    context.add_output_metadata({"version": name or "not published (unreferenced or empty map)",
+                                 "store": farmmap.store_root})
+    return name
+
+
 camera_assets = [keyframes, camera_sfm, mesh_grid, camera_eval]
 lidar_assets = [lidar_trajectory, gpc, plants, lidar_eval]
-survey_assets = [survey_validated, survey_ingested, *camera_assets, *lidar_assets]
+survey_assets = [survey_validated, survey_ingested, *camera_assets, *lidar_assets, map_version]
 survey_checks = [camera_accuracy]

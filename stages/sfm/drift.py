@@ -27,7 +27,8 @@ from stages.sfm.georegister import _cameras, interpolate_track, odometry_ratio
 
 def _smooth(x: NDArray[np.float64], w: NDArray[np.float64], window: int) -> NDArray[np.float64]:
     """Weighted moving sum of x over `window` samples (edges: what is there)."""
-    k = np.ones(max(int(window), 1))
+    # np.convolve's "same" mode returns max(len(x), len(k)) samples: the window may not exceed the track
+    k = np.ones(min(max(int(window), 1), len(x)))
     return np.convolve(x * w, k, mode="same")
 
 

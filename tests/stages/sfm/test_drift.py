@@ -47,3 +47,12 @@ def test_drift_correction_without_odometry_motion_does_nothing(T_true):
     rep = correct_scale_drift(rec, dict(zip(names, times)), times, np.zeros((len(times), 2)), None, SfmConfig())
     assert not rep["applied"]
     assert all(np.array_equal(before[n], c) for n, c in centres_by_name(rec).items())
+
+
+def test_smooth_keeps_the_length_of_a_track_shorter_than_the_window():
+    from stages.sfm.drift import _smooth
+
+    x = np.ones(35)
+    out = _smooth(x, np.ones(35), 40)
+    assert out.shape == (35,)
+    assert out.max() == 35.0  # the whole track is inside the window around its middle
