@@ -76,6 +76,11 @@ def _subsample(gpc: Gpc) -> NDArray[np.int64]:
 
 
 def _pyvista_picture(gpc: Gpc, path: Path, idx: NDArray[np.int64]) -> None:
+    import os
+
+    # Headless: VTK would try an X display first and warn "bad X server connection"; ask for EGL directly.
+    if not os.environ.get("DISPLAY"):
+        os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     import pyvista as pv
 
     pv.OFF_SCREEN = True
