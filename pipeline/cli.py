@@ -113,6 +113,7 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
          work: Annotated[Path, typer.Option(help="Stage results root.")] = Path("data/work"),
          field_config: Annotated[Optional[Path], typer.Option(help="Field config for a field without one in configs/fields/.")] = None,
          strict: Annotated[bool, typer.Option(help="Exit 3 when a blocking accuracy check fails.")] = False,
+         lidar: Annotated[bool, typer.Option(help="Also build the lidar map (trajectory, G-PC, plants, evaluation).")] = False,
          config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
     """Build the map of one survey date through the Dagster DAG, in-process.
 
@@ -125,7 +126,7 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
 
     from workflows.partitions import partition_key
     from workflows.resources import FarmmapResource
-    from workflows.assets import survey_assets
+    from workflows.assets import lidar_assets, survey_assets
     from workflows.run import materialize_survey
 
     dt.date.fromisoformat(date)
@@ -147,12 +148,14 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
                                field_config=str(field_config) if field_config else None)
     key = partition_key(field, date)
     with dg.DagsterInstance.get() as instance, _progress() as progress:
-        task = progress.add_task(f"map {key}", total=len(survey_assets))
+        chosen = [a for a in survey_assets if lidar or a not in lidar_assets]
+        selection = [a.key.to_user_string() for a in chosen]
+        task = progress.add_task(f"map {key}", total=len(chosen))
 
         def on_step(step: str, status: str) -> None:
             progress.update(task, description=f"map {key}: {step} {status}", advance=1 if status == "done" else 0)
 
-        outcome = materialize_survey(resource, key, instance, on_step=on_step)
+        outcome = materialize_survey(resource, key, instance, on_step=on_step, selection=selection)
     if outcome.error is not None:
         err_console.print(f"[red]error[/red] {outcome.error}")
         raise typer.Exit(2)

@@ -18,13 +18,14 @@ def test_map_demo_date_from_nothing(tmp_path: Path):
     env = {**os.environ, "DAGSTER_HOME": str(tmp_path / "dagster")}
     args = [sys.executable, "-m", "pipeline.cli", "map", "--date", "2018-05-15", "--field", "demo",
             "--surveys", str(tmp_path / "surveys"), "--work", str(tmp_path / "work"),
-            "--store", str(tmp_path / "maps"), "--preset", "quick"]
+            "--store", str(tmp_path / "maps"), "--preset", "quick", "--lidar"]
     run = subprocess.run(args, capture_output=True, text=True, env=env, timeout=900)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     survey = tmp_path / "surveys" / "demo" / "2018-05-15"
     assert (survey / "READY").exists()
     assert validate_survey(survey) == []  # the simulator's output passes validation
-    for asset in ("survey_validated", "survey_ingested", "keyframes", "camera_sfm", "mesh_grid", "camera_eval"):
+    for asset in ("survey_validated", "survey_ingested", "keyframes", "camera_sfm", "mesh_grid", "camera_eval",
+                  "lidar_trajectory", "gpc", "plants", "lidar_eval", "map_version"):
         assert asset in run.stdout
     assert "check camera_accuracy" in run.stdout
     reports = {p.parent.name.split("-")[0]: json.loads(p.read_text())

@@ -119,10 +119,11 @@ def lidar_eval(context: dg.AssetExecutionContext, farmmap: FarmmapResource, surv
           description="The date's map published as a new immutable version of the map store (after the blocking checks).")
 def map_version(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
                 keyframes: StageResult | None, camera_sfm: StageResult | None, mesh_grid: StageResult | None,
-                camera_eval: StageResult | None, plants: StageResult | None, gpc: StageResult | None,
-                lidar_eval: StageResult | None) -> str | None:
+                camera_eval: StageResult | None) -> str | None:
+    # The lidar map joins the published version once its trajectory is good enough (issue 4); until then its
+    # assets are built on their own (farmmap map --lidar, or the UI) and publishing does not wait for them.
     name = publish_step(farmmap.survey(context.partition_key), farmmap.config(), farmmap.store_root, survey_ingested,
-                        keyframes, camera_sfm, mesh_grid, camera_eval, plants, gpc, lidar_eval)
+                        keyframes, camera_sfm, mesh_grid, camera_eval, None, None, None)
     context.add_output_metadata({"version": name or "not published (unreferenced or empty map)",
                                  "store": farmmap.store_root})
     return name
