@@ -290,12 +290,9 @@ def rollback(to: Annotated[str, typer.Argument(help="The version LATEST should n
 def _quiet_libraries() -> None:
     """pycolmap logs every image at INFO through glog; the CLI shows progress bars instead."""
     os.environ.setdefault("GLOG_minloglevel", "1")
-    try:
-        import pycolmap
+    import pycolmap
 
-        pycolmap.logging.minloglevel = 1
-    except ImportError:  # pragma: no cover - pycolmap is a dependency
-        pass
+    pycolmap.logging.minloglevel = 1
 
 
 def main() -> None:
