@@ -45,3 +45,10 @@ def test_map_demo_date_from_nothing(tmp_path: Path):
     answer = json.loads(loc.stdout)
     assert answer["ok"] and answer["map_version"] == "v0001" and set(answer["cell"]) == {"0.3", "0.6"}
     assert 0 <= answer["direction"] <= 7
+    assert answer["frame"] == "base_link"  # the version keeps the rig: the answer is the robot, not the camera
+    # a rerun with nothing changed recomputes nothing and publishes no duplicate version
+    again = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    versions = subprocess.run([sys.executable, "-m", "pipeline.cli", "versions", "--store", str(tmp_path / "maps"),
+                               "--field", "demo"], capture_output=True, text=True, env=env, timeout=120)
+    assert versions.returncode == 0 and "v0001" in versions.stdout and "v0002" not in versions.stdout

@@ -2,12 +2,17 @@
 
 Until the seasonal merge exists (issue 5), a version holds the maps of the one
 date just built: its grids, destinations, COLMAP model, keyframes, relocalisation
-index, G-PC and plants, with metrics.json. The blocking accuracy checks run
-before this step, so a map that misses its thresholds is never published.
+index, G-PC and plants, with metrics.json, and rig.json (the sensor mounts, so
+that a localisation answer is the robot's base_link and not the camera). The
+blocking accuracy checks run before this step, so a map that misses its
+thresholds is never published. The manifest carries `inputs_sha256`, the hash of
+the stage results and config the version is built from: a rerun with nothing
+changed returns the version already published instead of a duplicate.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import subprocess
@@ -60,8 +65,16 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
     from pipeline import geodesy
 
     frame = geodesy.LocalFrame(field.origin.lat, field.origin.lon, field.origin.alt)
+    built_from = {r.stage: r.ref for r in (ingest, keyframes, sfm, grid, camera_eval, plants, gpc, lidar_eval) if r is not None}
+    inputs_sha256 = hashlib.sha256(json.dumps({"results": built_from, "config": config.sha256()},
+                                              sort_keys=True).encode()).hexdigest()
+    store = MapStore(store_root)
+    latest = store.latest(ref.field)
+    if latest is not None and any(v.name == latest and v.inputs_sha256 == inputs_sha256 for v in store.versions(ref.field)):
+        return latest  # nothing changed since LATEST was published (the store checks again under its lock)
     with tempfile.TemporaryDirectory(prefix="farmmap-publish-") as tmp:
         staging = Path(tmp)
+        _copy(ingest, ["rig.json"], staging)
         _copy(grid, ["grid", "destinations.json"], staging)
         _copy(sfm, ["sfm", "keyframes.csv"], staging)
         _copy(gpc, ["gpc.ply", "gpc.laz"], staging)
@@ -81,5 +94,5 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         metrics = {"dates": {ref.date: date_metrics}, "timings_s": timings}
         (staging / "metrics.json").write_text(json.dumps(metrics, indent=2))
         fields = {"dates": [ref.date], "origin": field.origin.model_dump(), "utm_epsg": frame.utm_epsg,
-                  "config_sha256": config.sha256(), "code_version": code_version(), "metrics": metrics}
-        return MapStore(store_root).publish(ref.field, staging, fields)
+                  "config_sha256": config.sha256(), "code_version": code_version(), "metrics": metrics, "inputs_sha256": inputs_sha256}
+        return store.publish(ref.field, staging, fields)

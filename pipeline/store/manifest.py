@@ -46,6 +46,9 @@ class ManifestFields(BaseModel):
     code_version: str = Field(description="farmmap version that built the version, e.g. 0.3.0+g1a2b3c4.")
     metrics: dict[str, Any] = Field(default_factory=dict, description="Summary figures of metrics.json.")
     created_utc: str | None = Field(default=None, description="ISO time with Z; the store's clock when omitted.")
+    inputs_sha256: str | None = Field(
+        default=None, description="Hash of the stage results and config the version was built from: publishing the same "
+        "inputs again returns the existing version instead of a duplicate.")
 
 
 def utc_now() -> str:
@@ -81,6 +84,7 @@ def build_manifest(
         "code_version": fields.code_version,
         "files": {k: files[k] for k in sorted(files)},
         "metrics": fields.metrics,
+        **({"inputs_sha256": fields.inputs_sha256} if fields.inputs_sha256 else {}),
     }
 
 

@@ -68,6 +68,7 @@ class VersionInfo:
     dates: tuple[str, ...]
     created_utc: str
     metrics: dict[str, Any] = dc_field(default_factory=dict)
+    inputs_sha256: str | None = None
 
 
 class MapStore:
@@ -126,7 +127,7 @@ class MapStore:
             except (FileNotFoundError, TamperedVersion, IsADirectoryError, NotADirectoryError):
                 continue
             out.append(VersionInfo(name, m["parent"], tuple(m.get("dates", ())), str(m.get("created_utc", "")),
-                                   dict(m.get("metrics") or {})))
+                                   dict(m.get("metrics") or {}), m.get("inputs_sha256")))
         return sorted(out, key=lambda v: int(v.name[1:]))
 
     def latest(self, field: str) -> str | None:
@@ -168,13 +169,22 @@ class MapStore:
     # writing ---------------------------------------------------------------
     def publish(self, field: str, staging_dir: Path, manifest_fields: dict[str, Any] | ManifestFields,
                 parent: str | None | Parent = Parent.LATEST, wait_s: float = DEFAULT_WAIT_S) -> str:
-        """Publish the staging folder's files as the field's next version; returns its name."""
+        """Publish the staging folder's files as the field's next version; returns its name.
+
+        When manifest_fields carry `inputs_sha256` and LATEST was built from the same inputs, nothing is published
+        and LATEST's name is returned: rerunning a refresh with nothing changed adds no duplicate version. The test
+        runs under the lock, so two refreshes of the same inputs at once give one version.
+        """
         fpath = self.field_path(field)
         fields = parse_fields(manifest_fields, fpath)
         files = staging_files(Path(staging_dir))
         with self.lock(field, wait_s):
             step("locked")
             self._gc_locked(field)
+            if fields.inputs_sha256 and (latest := self.latest(field)) is not None:
+                same = [v for v in self.versions(field) if v.name == latest and v.inputs_sha256 == fields.inputs_sha256]
+                if same:
+                    return latest
             if parent is Parent.LATEST:
                 parent = self.latest(field)
             elif parent is not None and parent not in {v.name for v in self.versions(field)}:

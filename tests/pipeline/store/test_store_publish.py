@@ -221,3 +221,18 @@ def test_object_store_copy_is_verified_before_latest_moves(stage: Stage, monkeyp
         assert store.publish("demo", stage("b")[0], manifest_fields("b")) == "v0002"
     finally:
         store.fs.rm(store.root, recursive=True)
+
+
+def test_the_same_inputs_publish_no_duplicate_version(store: MapStore, stage: Stage) -> None:
+    same = {**manifest_fields("a"), "inputs_sha256": "1" * 64}
+    assert store.publish("demo", stage("a")[0], same) == "v0001"
+    assert store.publish("demo", stage("a")[0], same) == "v0001"  # a rerun with nothing changed
+    assert [v.name for v in store.versions("demo")] == ["v0001"]
+    assert store.versions("demo")[0].inputs_sha256 == "1" * 64
+    assert load_map(store, "demo").manifest["inputs_sha256"] == "1" * 64
+    changed = {**manifest_fields("b"), "inputs_sha256": "2" * 64}
+    assert store.publish("demo", stage("b")[0], changed) == "v0002"
+    store.rollback("demo", "v0001")  # LATEST is v0001 again: its inputs are the same, so no new version
+    assert store.publish("demo", stage("a")[0], same) == "v0001"
+    assert store.publish("demo", stage("b")[0], changed) == "v0003"  # not LATEST's inputs: a new version
+    assert store.publish("demo", stage("c")[0], manifest_fields("c")) == "v0004"  # no hash: always a new version
