@@ -168,13 +168,17 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         latency.append(answer.timings_ms.get("total", np.nan))
         outcomes.append(evaluate.QueryOutcome(q.file, answer.T_world_cam if answer.ok else None, np.asarray(q.T_world_base)))
     cells = evaluate.evaluate_queries(outcomes, load_grids(grid), truth_to_map, T_base_cam)
+    errors = evaluate.position_errors_cm(outcomes, truth_to_map, T_base_cam)
     sfm_report = sfm.report()
     metrics = {"registered_fraction": sfm_report.get("registered_fraction"),
                "keyframe_rmse_cm": round(report["keyframe_rmse_cm"], 2), "cells": cells,
+               "position_error_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors).items()},
                "gnss_residual_median_m": sfm_report.get("georegistration", {}).get("residual_median_m")}
+    per_query = [{"query": q.name, "ok": bool(np.isfinite(e)), "error_cm": round(float(e), 2) if np.isfinite(e) else None}
+                 for q, e in zip(outcomes, errors)]
     with work.writing("camera_eval", key, config.reloc) as out:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-        write_report(out, {**metrics, "alignment": report, "reloc_index": index.report,
+        write_report(out, {**metrics, "alignment": report, "reloc_index": index.report, "queries": per_query,
                            "reloc_p50_ms": float(np.nanpercentile(latency, 50)) if latency else None,
                            "reloc_p95_ms": float(np.nanpercentile(latency, 95)) if latency else None}, started)
     return work.result("camera_eval", key)

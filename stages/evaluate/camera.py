@@ -58,6 +58,28 @@ def map_alignment(keyframe_base_xyz: NDArray[np.float64], true_xyz: NDArray[np.f
     return to_true.inverse(), report
 
 
+def position_errors_cm(queries: list[QueryOutcome], truth_to_map: Similarity,
+                       T_base_cam: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Horizontal base_link error (M,) in cm of each query in the map frame; NaN where localisation failed.
+
+    Table IV's cell figures hide how far inside its cell an answer is: a 1 cm error next to a cell border is a
+    miss. This is the error that decides them."""
+    out = np.full(len(queries), np.nan)
+    for i, q in enumerate(queries):
+        if q.T_world_cam_est is not None:
+            est = base_from_camera(q.T_world_cam_est, T_base_cam)[:2, 3]
+            out[i] = float(np.linalg.norm(est - truth_to_map.apply(q.T_world_base_true[:3, 3])[:2])) * 100.0
+    return out
+
+
+def error_summary_cm(errors_cm: NDArray[np.float64]) -> dict[str, float]:
+    """Median, p95 and max of the finite errors (empty when none)."""
+    e = errors_cm[np.isfinite(errors_cm)]
+    if not e.size:
+        return {}
+    return {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "max": float(e.max())}
+
+
 def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid], truth_to_map: Similarity,
                      T_base_cam: NDArray[np.float64]) -> dict[str, dict[str, float]]:
     """Table IV per cell size ("0.3", "0.6") over the queries, in the map frame."""

@@ -139,7 +139,10 @@ class SfmConfig(BaseModel):
     )
     # --- tiles ---
     tile_keyframes: int = Field(
-        default=300, ge=4, description="Long surveys are reconstructed in tiles of this many consecutive keyframes."
+        default=600, ge=4, description="Long surveys are reconstructed in tiles of this many consecutive keyframes. "
+        "Each seam costs accuracy (demo date, 405 keyframes: two tiles of 218 gave keyframe RMSE 3.9 cm with a 7 cm "
+        "step at the seam, one tile 1.9 cm, and one tile was faster: 312 s mapping vs 240 s + 81 s merge), so a tile "
+        "is as long as the mapper's cost allows."
     )
     tile_overlap: int = Field(
         default=30, ge=3, description="Keyframes shared by consecutive tiles; their camera centres give the merging Sim3."

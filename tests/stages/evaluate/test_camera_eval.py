@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from pipeline.checks import camera_failures
-from stages.evaluate import QueryOutcome, base_from_camera, evaluate_queries, map_alignment
+from stages.evaluate import (QueryOutcome, base_from_camera, error_summary_cm, evaluate_queries, map_alignment,
+                             position_errors_cm)
 from stages.evaluate.config import EvaluateConfig
 from stages.grid import GridConfig, build_mesh_map
 
@@ -81,3 +82,19 @@ def test_failures_and_shifted_answers_are_counted(lanes):
     assert any("registered_fraction" in f for f in failures)
     assert any("success_rate at 0.3" in f for f in failures)
     assert any("rmse_cm at 0.3" in f for f in failures)
+
+
+def test_position_errors_are_base_link_distances_in_the_map_frame(lanes):
+    T_base, T_cam, _ = lanes
+    offset = np.array([1.7, -0.9, 0.0])
+    truth_to_map, _ = map_alignment(T_base[:, :3, 3], T_base[:, :3, 3] + offset)
+    shifted = T_cam[10].copy()
+    shifted[:3, 3] += [0.03, -0.04, 0.2]  # 5 cm horizontally (the height does not count)
+    moved = lambda T: np.vstack([np.column_stack([T[:3, :3], T[:3, 3] + offset]), [0, 0, 0, 1]])  # noqa: E731
+    queries = [QueryOutcome("exact", T_cam[3], moved(T_base[3])), QueryOutcome("lost", None, moved(T_base[20])),
+               QueryOutcome("shifted", shifted, moved(T_base[10]))]
+    errors = position_errors_cm(queries, truth_to_map, T_BASE_CAM)
+    assert errors[0] == pytest.approx(0.0, abs=1e-6) and np.isnan(errors[1]) and errors[2] == pytest.approx(5.0)
+    summary = error_summary_cm(errors)
+    assert summary["median"] == pytest.approx(2.5) and summary["max"] == pytest.approx(5.0)
+    assert error_summary_cm(np.array([np.nan])) == {}
