@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from pipeline import load_map
 from pipeline.survey import validate_survey
 
 
@@ -46,6 +47,10 @@ def test_map_demo_date_from_nothing(tmp_path: Path):
     assert answer["ok"] and answer["map_version"] == "v0001" and set(answer["cell"]) == {"0.3", "0.6"}
     assert 0 <= answer["direction"] <= 7
     assert answer["frame"] == "base_link"  # the version keeps the rig: the answer is the robot, not the camera
+    version = load_map(tmp_path / "maps", "demo")
+    for node in ("node-west", "node-east"):  # the demo field's edge nodes, each with its extract
+        assert f"tiles/{node}/grid/occupancy_30cm.json" in version.files
+        assert f"tiles/{node}/keyframes.csv" in version.files
     # a rerun with nothing changed recomputes nothing and publishes no duplicate version
     again = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]

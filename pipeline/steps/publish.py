@@ -20,6 +20,8 @@ import tempfile
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
+import numpy as np
+
 from pipeline.artefacts import StageResult
 from pipeline.config import FarmmapConfig
 from pipeline.steps.common import SurveyRef, field_of
@@ -51,6 +53,84 @@ def _copy(result: StageResult | None, names: list[str], staging: Path) -> None:
             shutil.copytree(src, staging / name)
         elif src.exists():
             shutil.copy2(src, staging / name)
+
+
+def _filter_csv(src: Path, dst: Path, keep) -> int:
+    """Copy the rows of a CSV with x, y columns for which keep(x, y) holds; returns how many."""
+    import csv
+
+    with open(src, newline="") as fh:
+        reader = csv.DictReader(fh)
+        rows = [r for r in reader if keep(float(r["x"]), float(r["y"]))]
+        header = reader.fieldnames or []
+    with open(dst, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, header)
+        writer.writeheader()
+        writer.writerows(rows)
+    return len(rows)
+
+
+def write_edge_tiles(staging: Path, nodes: dict[str, object], frame: object | None) -> dict[str, dict[str, object]]:
+    """tiles/<edge-node>/ of the staged version (seed 000's edge nodes): the version's layout cut to each region
+    grown by its margin (grids, destinations, keyframes, plants, G-PC), derived from the staged files themselves so
+    an extract never disagrees with the map it comes from. Returns what each extract holds."""
+    from stages.edge import crop_grid, region_mask
+    from stages.grid import cell_centres, cell_of
+    from stages.grid import io as grid_io
+    from stages.grid.picture import write_png
+
+    report: dict[str, dict[str, object]] = {}
+    for name, node in nodes.items():
+        poly, margin = [tuple(v) for v in node.polygon], float(node.margin_m)  # type: ignore[attr-defined]
+        inside = lambda x, y: bool(region_mask(np.array([[x, y]]), poly, margin)[0])  # noqa: E731
+        out = staging / "tiles" / name
+        (out / "grid").mkdir(parents=True)
+        (out / "edge_node.json").write_text(json.dumps({"polygon": poly, "margin_m": margin}, indent=2))
+        held: dict[str, object] = {}
+        crops = {}
+        for path in sorted((staging / "grid").glob("occupancy_*cm.json")) if (staging / "grid").is_dir() else []:
+            crop = crop_grid(grid_io.read_grid_json(path), poly, margin)
+            if crop is None:
+                continue
+            crops[crop.key] = crop
+            stem = out / "grid" / path.stem
+            grid_io.write_grid_json(crop, stem.with_suffix(".json"))
+            if frame is not None:
+                grid_io.write_geotiff(crop, stem.with_suffix(".tif"), frame)  # type: ignore[arg-type]
+            grid_io.write_ros_map(crop, stem.with_suffix(".pgm"), stem.with_suffix(".yaml"))
+            write_png(crop, stem.with_suffix(".png"))
+        held["grids"] = {k: int(g.accessible.sum()) for k, g in crops.items()}
+        if (staging / "destinations.json").exists():
+            full = json.loads((staging / "destinations.json").read_text())
+            dest: dict[str, dict[str, object]] = {}
+            for key, table in full.items():
+                full_grid = grid_io.read_grid_json(staging / "grid" / f"occupancy_{round(float(key) * 100)}cm.json")
+                for dname, d in table.items():
+                    if key in crops and inside(d["x"], d["y"]):  # its snapped cell, in the extract's indices
+                        r, c = cell_of(crops[key], cell_centres(full_grid, np.array([[d["row"], d["col"]]]))[0])
+                        dest.setdefault(key, {})[dname] = {**d, "row": r, "col": c}
+            (out / "destinations.json").write_text(json.dumps(dest, indent=1, sort_keys=True))
+            held["destinations"] = sorted({n for t in dest.values() for n in t})
+        for csv_name in ("keyframes.csv", "plants.csv"):
+            if (staging / csv_name).exists():
+                held[csv_name] = _filter_csv(staging / csv_name, out / csv_name, inside)
+        if (staging / "plants.geojson").exists() and (out / "plants.csv").exists():
+            import csv
+
+            with open(out / "plants.csv", newline="") as fh:
+                ids = {r["plant_id"] for r in csv.DictReader(fh)}
+            gj = json.loads((staging / "plants.geojson").read_text())
+            gj["features"] = [f for f in gj.get("features", []) if f.get("properties", {}).get("plant_id") in ids]
+            (out / "plants.geojson").write_text(json.dumps(gj))
+        if (staging / "gpc.ply").exists():
+            import open3d as o3d
+
+            pcd = o3d.io.read_point_cloud(str(staging / "gpc.ply"))
+            keep = np.flatnonzero(region_mask(np.asarray(pcd.points)[:, :2], poly, margin))
+            o3d.io.write_point_cloud(str(out / "gpc.ply"), pcd.select_by_index(keep.tolist()))
+            held["gpc_points"] = int(len(keep))
+        report[name] = held
+    return report
 
 
 def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest: StageResult,
@@ -85,13 +165,14 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
             rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))
             index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
             save_index(index.index, staging / "reloc")
+        edge_tiles = write_edge_tiles(staging, dict(field.edge_nodes), frame) if field.edge_nodes else {}
         date_metrics: dict[str, object] = {}
         if camera_eval is not None:
             date_metrics["camera"] = json.loads((camera_eval.path / "metrics.json").read_text())
         if lidar_eval is not None:
             date_metrics["lidar"] = json.loads((lidar_eval.path / "metrics.json").read_text())
         timings = {r.stage: r.report().get("seconds") for r in (sfm, grid, gpc, plants) if r is not None}
-        metrics = {"dates": {ref.date: date_metrics}, "timings_s": timings}
+        metrics = {"dates": {ref.date: date_metrics}, "timings_s": timings, "edge_tiles": edge_tiles}
         (staging / "metrics.json").write_text(json.dumps(metrics, indent=2))
         fields = {"dates": [ref.date], "origin": field.origin.model_dump(), "utm_epsg": frame.utm_epsg,
                   "config_sha256": config.sha256(), "code_version": code_version(), "metrics": metrics, "inputs_sha256": inputs_sha256}
