@@ -12,6 +12,7 @@ import pytest
 
 from pipeline import load_map
 from pipeline.survey import validate_survey
+from stages.report import figure_count
 
 
 @pytest.mark.slow
@@ -48,6 +49,7 @@ def test_map_demo_date_from_nothing(tmp_path: Path):
     assert 0 <= answer["direction"] <= 7
     assert answer["frame"] == "base_link"  # the version keeps the rig: the answer is the robot, not the camera
     version = load_map(tmp_path / "maps", "demo")
+    assert figure_count(version.read_text("report.html")) >= 2  # the grid with routes, the localisation errors
     for node in ("node-west", "node-east"):  # the demo field's edge nodes, each with its extract
         assert f"tiles/{node}/grid/occupancy_30cm.json" in version.files
         assert f"tiles/{node}/keyframes.csv" in version.files

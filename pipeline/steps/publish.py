@@ -133,6 +133,39 @@ def write_edge_tiles(staging: Path, nodes: dict[str, object], frame: object | No
     return report
 
 
+def write_report_html(staging: Path, title: str, query_errors_cm: dict[str, list[float]]) -> int:
+    """report.html of the staged version (stages.report): grid and routes between the destinations on the finest
+    grid, plants by growth, localisation errors per date; returns the number of figures."""
+    import csv
+    import itertools
+
+    from stages.grid import io as grid_io
+    from stages.grid import shortest_route
+    from stages.report import PlantGrowth, ReportInputs, figure_count, render_report
+
+    grids = sorted((staging / "grid").glob("occupancy_*cm.json")) if (staging / "grid").is_dir() else []
+    grid = grid_io.read_grid_json(grids[0]) if grids else None  # occupancy_30cm sorts first
+    destinations: dict[str, tuple[int, int]] = {}
+    routes = []
+    if grid is not None and (staging / "destinations.json").exists():
+        table = json.loads((staging / "destinations.json").read_text()).get(grid.key, {})
+        destinations = {n: (int(d["row"]), int(d["col"])) for n, d in table.items()}
+        for a, b in itertools.combinations(sorted(destinations), 2):
+            route = shortest_route(grid, destinations[a], destinations[b])
+            if route.ok:
+                routes.append((a, b, route.cells))
+    plants = []
+    if (staging / "plants.csv").exists():
+        with open(staging / "plants.csv", newline="") as fh:
+            for r in csv.DictReader(fh):
+                plants.append(PlantGrowth(r["plant_id"], float(r["x"]), float(r["y"]),
+                                          ((r["last_seen"], float(r["radius_m"]), float(r["height_m"])),)))
+    metrics = json.loads((staging / "metrics.json").read_text()) if (staging / "metrics.json").exists() else {}
+    text = render_report(ReportInputs(title, grid, destinations, routes, plants, query_errors_cm, metrics))
+    (staging / "report.html").write_text(text)
+    return figure_count(text)
+
+
 def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest: StageResult,
                  keyframes: StageResult | None, sfm: StageResult | None, grid: StageResult | None, camera_eval: StageResult | None,
                  plants: StageResult | None, gpc: StageResult | None, lidar_eval: StageResult | None) -> str | None:
@@ -174,6 +207,11 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         timings = {r.stage: r.report().get("seconds") for r in (sfm, grid, gpc, plants) if r is not None}
         metrics = {"dates": {ref.date: date_metrics}, "timings_s": timings, "edge_tiles": edge_tiles}
         (staging / "metrics.json").write_text(json.dumps(metrics, indent=2))
+        errors = {}
+        if camera_eval is not None:
+            errors[ref.date] = [q["error_cm"] if q.get("ok") else float("nan")
+                                for q in camera_eval.report().get("queries", [])]
+        write_report_html(staging, f"farmmap {ref.field}: map of {ref.date}", errors)
         fields = {"dates": [ref.date], "origin": field.origin.model_dump(), "utm_epsg": frame.utm_epsg,
                   "config_sha256": config.sha256(), "code_version": code_version(), "metrics": metrics, "inputs_sha256": inputs_sha256}
         return store.publish(ref.field, staging, fields)

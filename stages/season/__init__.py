@@ -1,0 +1,37 @@
+"""The seasonal merge (issue 5 items 2-3): cross-date registration, the gtsam season graph, plant ids across dates.
+
+Modules: config (SeasonConfig), types (DateMap inputs, Registration,
+CrossDateConstraint, SeasonError), register (plant-centre registration by a
+yaw x translation vote and robust ICP), posegraph (keyframes, the gtsam graph,
+LM, g2o), plants (ids across dates, growth, flags), state (what the next merge
+starts from), merge (merge_season, the stage).
+"""
+
+from stages.season.config import PoseGraphConfig, RegistrationConfig, SeasonConfig, TrackConfig
+from stages.season.merge import SeasonResult, merge_season, write_posegraph
+from stages.season.plants import DatePlantFlags, PlantTrack, SeasonPlant, TrackBook
+from stages.season.register import register_centres
+from stages.season.state import SeasonState
+from stages.season.types import CrossDateConstraint, DateGnss, DateMap, DatePlants, Registration, SeasonError
+
+__all__ = [
+    "CrossDateConstraint",
+    "DateGnss",
+    "DateMap",
+    "DatePlantFlags",
+    "DatePlants",
+    "PlantTrack",
+    "PoseGraphConfig",
+    "Registration",
+    "RegistrationConfig",
+    "SeasonConfig",
+    "SeasonError",
+    "SeasonPlant",
+    "SeasonResult",
+    "SeasonState",
+    "TrackBook",
+    "TrackConfig",
+    "merge_season",
+    "register_centres",
+    "write_posegraph",
+]

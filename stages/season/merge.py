@@ -1,0 +1,139 @@
+"""The seasonal merge: register each new date to the earlier ones, solve the season graph, carry plant ids.
+
+merge_season(new dates, config, previous=state) is the whole stage: with
+previous=None it merges all the given dates at once; with the previous
+version's state it adds dates to it, reusing the stored constraints (earlier
+pairs are not registered again) and warm-starting LM at the stored optimum, so
+both paths solve the same graph and agree. Plant ids of earlier dates are kept
+as they were; only the new dates are assigned.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from stages.season.config import SeasonConfig
+from stages.season.geometry import apply, yaw_of
+from stages.season.plants import (DatePlantFlags, SeasonPlant, TrackBook, assign_date, centre_consistency_rms,
+                                  date_flags, season_plants)
+from stages.season.posegraph import (SeasonGraph, build_graph, initial_poses, keyframes_of, optimise, poses_of,
+                                     rigid_correction, write_g2o)
+from stages.season.register import register_centres
+from stages.season.state import SeasonState
+from stages.season.types import F64, CrossDateConstraint, DateMap, Registration, SeasonError, as_points
+
+
+@dataclass(frozen=True, eq=False)
+class SeasonResult:
+    """The merged season: per-date corrections to apply to that date's products, poses, plants, the graph."""
+
+    state: SeasonState  # pass as previous= to add the next date
+    corrections: dict[str, F64]  # date -> (4, 4) T_common_own: maps the date's own frame into the common frame
+    keyframe_t: dict[str, F64]  # date -> (K,) keyframe times
+    poses: dict[str, F64]  # date -> (K, 4, 4) optimised keyframe poses, common frame
+    registrations: tuple[tuple[str, str, Registration], ...]  # (reference date, new date, result) of this merge
+    plants: tuple[SeasonPlant, ...]
+    flags: dict[str, DatePlantFlags]
+    report: dict[str, Any]
+    graph: SeasonGraph
+    values: gtsam.Values
+
+
+def _check_dates(previous: SeasonState, new: Sequence[DateMap]) -> None:
+    if not new:
+        raise SeasonError("season: merge needs at least one new date")
+    order = list(previous.dates) + [d.date for d in new]
+    if any(b <= a for a, b in zip(order, order[1:])):
+        raise SeasonError(f"season: dates must be new and increasing, got {order}")
+
+
+def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous: SeasonState | None = None,
+                 constraints: Sequence[CrossDateConstraint] = ()) -> SeasonResult:
+    """Merge new_dates (in date order) into previous (or start a season); constraints: extra cross-date ones
+    (e.g. visual keyframe matches), robust-weighted like the registrations."""
+    t0 = time.perf_counter()
+    prev = previous if previous is not None else SeasonState()
+    _check_dates(prev, new_dates)
+    kfs = list(prev.keyframes) + [keyframes_of(dm, config.graph) for dm in new_dates]
+    plants = list(prev.plants) + [dm.plants for dm in new_dates]
+    structure = list(prev.structure) + [dm.structure for dm in new_dates]
+    dates = [k.date for k in kfs]
+    cons = list(prev.constraints)
+    regs: list[tuple[str, str, Registration]] = []
+    for n, dm in enumerate(new_dates):
+        slot = len(prev.dates) + n
+        earlier = list(range(slot - 1, -1, -1))[: config.register_against]
+        for a in earlier:
+            r = register_centres(plants[a].centres, dm.plants.centres, config.registration,
+                                 ref_structure=structure[a], new_structure=dm.structure)
+            regs.append((dates[a], dm.date, r))
+            if r.ok:
+                cons.append(r.constraint(dates[a], dm.date))
+    cons += list(constraints)
+    sg = build_graph(kfs, cons, config.graph)
+    init = initial_poses(kfs, cons, config.graph, dict(zip(prev.dates, prev.poses)))
+    values, lm = optimise(sg, kfs, init, config.graph)
+    poses = poses_of(values, kfs)
+    fits = {k.date: rigid_correction(k.T_own, poses[k.date]) for k in kfs}
+    corr = {d: f[0] for d, f in fits.items()}
+    corrected = {d: apply(corr[d], as_points(p.centres, "plant centres")) for d, p in zip(dates, plants)}
+    radius = {d: p.radius_m for d, p in zip(dates, plants)}
+    height = {d: p.height_m for d, p in zip(dates, plants)}
+    book: TrackBook = prev.book
+    for dm in new_dates:
+        book = assign_date(book, dm.date, corrected, radius, config.tracks)
+    flags = {d: date_flags(book, d, len(p)) for d, p in zip(dates, plants)}
+    state = SeasonState(tuple(kfs), tuple(plants), tuple(structure), tuple(cons),
+                        tuple(poses[d] for d in dates), book)
+    report = _report(kfs, cons, regs, lm, poses, fits, flags, config)
+    report["plant_centre_consistency_rms_m"] = centre_consistency_rms(book, corrected)
+    report["n_plants"] = len(book.tracks)
+    report["elapsed_s"] = round(time.perf_counter() - t0, 3)
+    return SeasonResult(state, corr, {k.date: k.t for k in kfs}, poses, tuple(regs),
+                        season_plants(book, corrected, radius, height, dates[-1]), flags, report, sg, values)
+
+
+def _report(kfs: list, cons: list[CrossDateConstraint], regs: list, lm: dict[str, Any], poses: dict[str, F64],
+            fits: dict[str, tuple[F64, float]], flags: dict[str, DatePlantFlags], config: SeasonConfig,
+            ) -> dict[str, Any]:
+    """JSON-able figures: registrations, cross-date residuals and outliers, per-date corrections and GNSS residuals."""
+    res = lm["cross_residual_sigmas"]
+    outlier = [r > config.graph.outlier_sigmas for r in res]
+    per_date: dict[str, Any] = {}
+    for kf in kfs:
+        C, nonrigid = fits[kf.date]
+        has = np.isfinite(kf.gnss_xyz[:, 0])
+        rh = np.linalg.norm(poses[kf.date][has, :2, 3] - kf.gnss_xyz[has, :2], axis=1)
+        tied = any(not o and kf.date in (c.date_a, c.date_b) for c, o in zip(cons, outlier))
+        f = flags[kf.date]
+        per_date[kf.date] = {
+            "n_keyframes": len(kf.t), "n_gnss": int(has.sum()),
+            "placed_by": "cross-date" if tied else "gnss" if has.any() else "own frame",
+            "correction": {"dx_m": float(C[0, 3]), "dy_m": float(C[1, 3]), "dz_m": float(C[2, 3]),
+                           "yaw_rad": yaw_of(C)},
+            "nonrigid_rms_m": nonrigid,
+            "gnss_rms_residual_m": float(np.sqrt(np.mean(rh**2))) if len(rh) else None,
+            "plants": len(f.ids), "plants_new": len(f.new), "plants_missing": len(f.missing),
+            "plants_replaced": len(f.replaced),
+        }
+    return {
+        "dates": per_date,
+        "registrations": [{"reference": a, "new": b, "ok": r.ok, "reason": r.reason, "inliers": r.n_inliers,
+                           "rms_m": r.rms_m, "confidence": r.confidence} for a, b, r in regs],
+        "cross_date": [{"date_a": c.date_a, "date_b": c.date_b, "source": c.source, "residual_sigmas": s,
+                        "outlier": o} for c, s, o in zip(cons, res, outlier)],
+        "n_cross_outliers": int(sum(outlier)),
+        "lm": {k: v for k, v in lm.items() if k != "cross_residual_sigmas"},
+    }
+
+
+def write_posegraph(result: SeasonResult, path: Path) -> None:
+    """posegraph.g2o of the merged season (keyframe vertices, odometry and cross-date edges) at path."""
+    write_g2o(result.graph, result.values, path)
