@@ -26,6 +26,7 @@ from stages.grid.config import GridConfig
 from stages.lpc.config import LpcConfig
 from stages.plants.config import PlantsConfig
 from stages.reloc.config import RelocConfig
+from stages.season.config import SeasonConfig
 from stages.ingest.config import IngestConfig
 from stages.keyframes.config import KeyframesConfig
 from stages.sfm.config import SfmConfig
@@ -75,6 +76,9 @@ class FarmmapConfig(BaseModel):
     )
     lpc: LpcConfig = Field(default_factory=LpcConfig, description="Localisation of a local cloud L-PC in the G-PC (stages.lpc).")
 
+    season: SeasonConfig = Field(
+        default_factory=SeasonConfig, description="The seasonal merge of each published date into the season (stages.season)."
+    )
     evaluate: EvaluateConfig = Field(
         default_factory=EvaluateConfig, description="Thresholds of the blocking accuracy checks (stages.evaluate)."
     )

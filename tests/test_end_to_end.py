@@ -51,11 +51,24 @@ def test_map_demo_date_from_nothing(tmp_path: Path):
     version = load_map(tmp_path / "maps", "demo")
     assert figure_count(version.read_text("report.html")) >= 2  # the grid with routes, the localisation errors
     for node in ("node-west", "node-east"):  # the demo field's edge nodes, each with its extract
-        assert f"tiles/{node}/grid/occupancy_30cm.json" in version.files
-        assert f"tiles/{node}/keyframes.csv" in version.files
+        assert f"tiles/{node}/edge_node.json" in version.files
+    # a 20 s survey drives only the west part of the field: the west node's extract has its grid and keyframes
+    assert "tiles/node-west/grid/occupancy_30cm.json" in version.files and "tiles/node-west/keyframes.csv" in version.files
     # a rerun with nothing changed recomputes nothing and publishes no duplicate version
     again = subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     versions = subprocess.run([sys.executable, "-m", "pipeline.cli", "versions", "--store", str(tmp_path / "maps"),
                                "--field", "demo"], capture_output=True, text=True, env=env, timeout=120)
     assert versions.returncode == 0 and "v0001" in versions.stdout and "v0002" not in versions.stdout
+    # the next date is merged into the season: one version with both dates, tied by relocalising its keyframes
+    second = [*args[:args.index("--date") + 1], "2018-06-02", *args[args.index("--date") + 2:-1]]  # no --lidar
+    run2 = subprocess.run(second, capture_output=True, text=True, env=env, timeout=900)
+    assert run2.returncode == 0, run2.stdout[-3000:] + run2.stderr[-3000:]
+    merged = load_map(tmp_path / "maps", "demo")
+    assert merged.name == "v0002" and merged.parent == "v0001" and merged.dates == ["2018-05-15", "2018-06-02"]
+    merge = merged.read_json("metrics.json")["merge"]
+    assert merge["visual"]["ok"] and merge["visual"]["inliers"] >= 6
+    # one alignment fits both dates (each date alone carries its own ~2 m GNSS bias)
+    assert max(merge["trajectory_rmse_cm"].values()) < 15.0
+    assert {"season.json", "posegraph.g2o", "dates/2018-05-15/grid/occupancy_30cm.json",
+            "dates/2018-06-02/grid/occupancy_30cm.json"} <= set(merged.files)

@@ -1,6 +1,8 @@
 """Assets of one survey date: wiring of pipeline.steps, no maths (CONVENTIONS.md §2)."""
 
 
+import warnings
+
 import dagster as dg
 
 from pipeline.artefacts import StageResult
@@ -76,7 +78,13 @@ def camera_eval(context: dg.AssetExecutionContext, farmmap: FarmmapResource, sur
     return _record(context, result, "no camera map or no ground truth")
 
 
-@dg.asset_check(asset=camera_eval, blocking=True, description="Localisation success and RMSE meet their thresholds.")
+# partitions_def: without it the check loads every partition of camera_eval (a dict) once a second date exists.
+# Dagster 1.13 calls a partitioned check "preview"; it is what makes a check per date possible, so it is used.
+warnings.filterwarnings("ignore", message="Specifying a partitions_def on an AssetCheckSpec")
+
+
+@dg.asset_check(asset=camera_eval, blocking=True, partitions_def=surveys,
+                description="Localisation success and RMSE meet their thresholds.")
 def camera_accuracy(context: dg.AssetCheckExecutionContext, farmmap: FarmmapResource,
                     camera_eval: StageResult | None) -> dg.AssetCheckResult:
     if camera_eval is None:
@@ -85,10 +93,11 @@ def camera_accuracy(context: dg.AssetCheckExecutionContext, farmmap: FarmmapReso
     return dg.AssetCheckResult(passed=not failures, metadata={"failures": "; ".join(failures) or "none"})
 
 
-@dg.asset(partitions_def=surveys, group_name="lidar", description="Lidar trajectory: kiss-icp odometry fused with wheel odometry and GNSS (gtsam).")
-def lidar_trajectory(context: dg.AssetExecutionContext, farmmap: FarmmapResource,
-                     survey_ingested: StageResult) -> StageResult | None:
-    result = trajectory_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested)
+@dg.asset(partitions_def=surveys, group_name="lidar",
+          description="Lidar trajectory: kiss-icp odometry fused with the camera map, wheel odometry and GNSS (gtsam).")
+def lidar_trajectory(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+                     camera_sfm: StageResult | None) -> StageResult | None:
+    result = trajectory_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested, camera_sfm)
     return _record(context, result, "survey has no lidar")
 
 

@@ -3,6 +3,8 @@
 Decisions made here (tell the stage owners, not the stages):
 - trajectory: kiss-icp runs on the 3-D 'cloud' sweeps of one sensor (the first seen); the pose keys are its pose
   times. Only 2-D scans: keys are the wheel odometry times thinned to >= 0.1 s, fused with GNSS (no kiss-icp).
+  With a camera map (the sfm result), its keyframe times join the keys and its base_link increments
+  (keyframes.csv camera-to-world @ inv(rig.json "camera")) enter the fusion as between-factors.
 - G-PC: every sweep (3-D and 2-D) goes through stages.trajectory.assemble_pushbroom, which places each point by the
   fused pose at its own firing time (the deskew, in field ENU) with the mount of rig.json; its range limits
   (trajectory.pushbroom) apply to the 3-D sweeps too. Each chunk is voxel-downsampled (open3d) at half the G-PC
@@ -85,15 +87,36 @@ def read_trajectory(result: StageResult) -> Trajectory:
     return Trajectory(t=a[:, 0], T_world_base=T)
 
 
-def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult) -> StageResult | None:
-    """Sweeps -> kiss-icp (3-D clouds) fused with wheel odometry and GNSS in gtsam; trajectory.csv, posegraph.g2o."""
-    from stages.trajectory import fuse_trajectory, kiss_icp_odometry, se3, with_disagreement, write_g2o
+def _camera_trajectory(sfm: StageResult | None, rig: Rig) -> Trajectory | None:
+    """base_link poses of the camera map at its keyframe times (keyframes.csv), or None without a camera map."""
+    from scipy.spatial.transform import Rotation
+
+    from stages.trajectory import camera_base_trajectory
+
+    if sfm is None or "camera" not in rig or not (sfm.path / "keyframes.csv").exists():
+        return None
+    rows = read_csv(sfm.path / "keyframes.csv")
+    if len(rows) < 2:
+        return None
+    a = np.array([[float(r[k]) for k in TRAJECTORY_HEADER] for r in rows])
+    T = np.tile(np.eye(4), (len(a), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(a[:, [5, 6, 7, 4]]).as_matrix()
+    T[:, :3, 3] = a[:, 1:4]
+    return camera_base_trajectory(a[:, 0], T, rig["camera"].T_base_sensor)
+
+
+def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
+                    sfm: StageResult | None = None) -> StageResult | None:
+    """Sweeps -> kiss-icp (3-D clouds) fused with wheel odometry, the camera map (when given) and GNSS in gtsam;
+    trajectory.csv, posegraph.g2o."""
+    from stages.trajectory import (fuse_trajectory, keys_with_keyframes, kiss_icp_odometry, se3, with_disagreement,
+                                   write_g2o)
 
     survey = open_survey(ref.path, config.validate_, validate=False)
     if not survey.has_lidar:
         return None
     work = ref.work()
-    key = stage_key("trajectory", config.trajectory, {"ingest": ingest.ref})
+    key = stage_key("trajectory", config.trajectory, {"ingest": ingest.ref, **({"sfm": sfm.ref} if sfm else {})})
     if (done := work.result("trajectory", key)) is not None:
         return done
     started = time.perf_counter()
@@ -119,15 +142,21 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult) 
         keys = wheel.t[np.concatenate([[0], np.flatnonzero(np.diff(np.floor(wheel.t / 0.1)) > 0) + 1])]
     else:
         return None  # no 3-D lidar and no wheel odometry: nothing to chain the GNSS fixes with
+    camera = _camera_trajectory(sfm, rig)
+    if camera is not None:
+        keys = keys_with_keyframes(keys, camera.t)
     fused = fuse_trajectory(keys, config.trajectory, lidar=lidar, T_base_lidar=rig[sensor].T_base_sensor if sensor else None,
-                            wheel=wheel, gnss=gnss, gnss_lever_arm=rig["gnss"].T_base_sensor[:3, 3] if "gnss" in rig else None)
+                            wheel=wheel, gnss=gnss, gnss_lever_arm=rig["gnss"].T_base_sensor[:3, 3] if "gnss" in rig else None,
+                            camera=camera)
     P, q = fused.T_world_base[:, :3, 3], _quat_wxyz(fused.T_world_base[:, :3, :3])
     with work.writing("trajectory", key, config.trajectory) as out:
         write_csv(out / "trajectory.csv", TRAJECTORY_HEADER,
                   [(f"{t:.6f}", *(f"{v:.5f}" for v in p), *(f"{v:.8f}" for v in qq)) for t, p, qq in zip(fused.t, P, q)])
         assert fused.graph is not None and fused.values is not None
         g2o = write_g2o(fused.graph, fused.values, out / "posegraph.g2o")
-        report = {"sweeps": dict(counts), "odometry_sensor": sensor, "source": "kiss_icp" if lidar else "wheel",
+        sources = [s for s, on in (("camera_map", camera), ("kiss_icp", lidar), ("wheel", wheel)) if on is not None]
+        report = {"sweeps": dict(counts), "odometry_sensor": sensor, "source": "+".join(sources),
+                  "camera_keyframes": 0 if camera is None else len(camera),
                   "n_keys": len(keys), "n_wheel": 0 if wheel is None else len(wheel.t), "n_gnss": 0 if gnss is None else len(gnss),
                   "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o}
         write_report(out, report, started)

@@ -18,13 +18,15 @@ import shutil
 import subprocess
 import tempfile
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from pipeline.artefacts import StageResult
 from pipeline.config import FarmmapConfig
-from pipeline.steps.common import SurveyRef, field_of
+from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
 from pipeline.store import MapStore
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -166,52 +168,206 @@ def write_report_html(staging: Path, title: str, query_errors_cm: dict[str, list
     return figure_count(text)
 
 
+def _moved_camera_rows(rows: list[dict[str, str]], T: NDArray[np.float64]) -> list[tuple[object, ...]]:
+    """keyframes.csv rows (camera-to-world) carried by the rigid transform T (4, 4)."""
+    from scipy.spatial.transform import Rotation
+
+    out: list[tuple[object, ...]] = []
+    for r in rows:
+        R = T[:3, :3] @ Rotation.from_quat([float(r[k]) for k in ("qx", "qy", "qz", "qw")]).as_matrix()
+        c = T[:3, :3] @ np.array([float(r[k]) for k in ("x", "y", "z")]) + T[:3, 3]
+        x, y, z, w = Rotation.from_matrix(R).as_quat()
+        if w < 0:
+            x, y, z, w = -x, -y, -z, -w
+        out.append((r["image"], r["t"], r["date"], f"{c[0]:.4f}", f"{c[1]:.4f}", f"{c[2]:.4f}",
+                    f"{w:.8f}", f"{x:.8f}", f"{y:.8f}", f"{z:.8f}"))
+    return out
+
+
+def _write_grids(grids: dict[str, Any], folder: Path, frame: Any, destinations: Any = None, full: bool = True) -> None:
+    """occupancy_<size>.json (+ GeoTIFF, ROS map, PNG when full) of each grid into folder."""
+    from stages.grid import io as grid_io
+    from stages.grid.picture import write_png
+
+    folder.mkdir(parents=True, exist_ok=True)
+    for grid in grids.values():
+        stem = folder / f"occupancy_{round(grid.cell_size_m * 100)}cm"
+        grid_io.write_grid_json(grid, stem.with_suffix(".json"))
+        if full:
+            grid_io.write_geotiff(grid, stem.with_suffix(".tif"), frame)
+            grid_io.write_ros_map(grid, stem.with_suffix(".pgm"), stem.with_suffix(".yaml"))
+            write_png(grid, stem.with_suffix(".png"), destinations=destinations)
+
+
+def _stage_merged(staging: Path, merged: Any, ref: SurveyRef, field: Any, frame: Any, config: FarmmapConfig,
+                  keyframes: StageResult, sfm: StageResult, grid: StageResult | None) -> None:
+    """The merged season in the common frame: this date's camera map, grids and relocalisation index moved by its
+    correction; every earlier date's keyframes and grids (dates/<date>/grid) moved by the change of theirs;
+    season.json and posegraph.g2o."""
+    import pycolmap
+
+    from pipeline.steps.camera import load_grids
+    from pipeline.steps.season import season_json
+    from stages.grid import destinations_json, destinations_table, moved_grid
+    from stages.grid import io as grid_io
+    from stages.reloc import run_reloc_index, save_index
+    from stages.season import write_posegraph
+    from stages.sfm import keyframe_rows, write_model
+    from stages.sfm.io import KEYFRAMES_CSV_HEADER
+    from stages.sfm.sim3 import Similarity
+
+    C = merged.corrections[ref.date]
+    rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))
+    rec.transform(Similarity(1.0, C[:3, :3], C[:3, 3]).to_pycolmap())
+    write_model(rec, staging / "sfm")
+    index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
+    save_index(index.index, staging / "reloc")
+    times = {r["image"]: float(r["t"]) for r in read_csv(sfm.path / "keyframes.csv")}
+    rows = keyframe_rows(rec, times, ref.date)
+    parent = merged.parent
+    if parent is not None and "keyframes.csv" in parent.files:
+        import csv
+        import io
+
+        old = [r for r in csv.DictReader(io.StringIO(parent.read_text("keyframes.csv"))) if r["date"] != ref.date]
+        for date in sorted({r["date"] for r in old}):
+            delta = merged.corrections[date] @ np.linalg.inv(merged.previous_corrections[date])
+            rows += _moved_camera_rows([r for r in old if r["date"] == date], delta)
+    write_csv(staging / "keyframes.csv", list(KEYFRAMES_CSV_HEADER), sorted(rows, key=lambda r: (r[2], float(r[1]))))
+    if grid is not None:
+        grids = {k: moved_grid(g, C) for k, g in load_grids(grid).items()}
+        table = destinations_table({g.cell_size_m: g for g in grids.values()}, field, frame)
+        _write_grids(grids, staging / "grid", frame, table)
+        grid_io.write_destinations_json(destinations_json(table), staging / "destinations.json")
+        _write_grids(grids, staging / "dates" / ref.date / "grid", frame, full=False)
+    if parent is not None:
+        for date in sorted({rel.split("/")[1] for rel in parent.files if rel.startswith("dates/")} - {ref.date}):
+            delta = merged.corrections[date] @ np.linalg.inv(merged.previous_corrections[date])
+            old_grids = {}
+            for rel in sorted(parent.files):
+                if rel.startswith(f"dates/{date}/grid/") and rel.endswith(".json"):
+                    g = moved_grid(grid_io.grid_from_json(parent.read_json(rel), source=rel), delta)
+                    old_grids[g.key] = g
+            _write_grids(old_grids, staging / "dates" / date / "grid", frame, full=False)
+    (staging / "season.json").write_text(json.dumps(season_json(merged)))
+    write_posegraph(merged.result, staging / "posegraph.g2o")
+
+
+def _season_plants(staging: Path, merged: Any, frame: Any) -> None:
+    """plants.csv and plants.geojson of the season: stable ids, the latest measures, first and last seen."""
+    rows = [(p.plant_id, f"{p.x:.4f}", f"{p.y:.4f}", f"{p.radius_m:.4f}", f"{p.height_m:.4f}", p.first_seen, p.last_seen)
+            for p in merged.result.plants if p.status != "replaced"]
+    if not rows:
+        return
+    write_csv(staging / "plants.csv", ["plant_id", "x", "y", "radius_m", "height_m", "first_seen", "last_seen"], rows)
+    lat, lon, _ = frame.to_geodetic(np.array([float(r[1]) for r in rows]), np.array([float(r[2]) for r in rows]),
+                                    np.zeros(len(rows)))
+    growth = {p.plant_id: [list(g) for g in p.growth] for p in merged.result.plants}
+    features = [{"type": "Feature", "geometry": {"type": "Point", "coordinates": [float(lo), float(la)]},
+                 "properties": {"plant_id": r[0], "radius_m": float(r[3]), "height_m": float(r[4]), "first_seen": r[5],
+                                "last_seen": r[6], "growth": growth[r[0]]}} for r, la, lo in zip(rows, lat, lon)]
+    (staging / "plants.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": features}))
+
+
+def _season_truth_rmse(staging: Path, ref: SurveyRef, config: FarmmapConfig) -> dict[str, float]:
+    """Per date of the merged version whose survey has ground truth: its keyframes' base_link RMSE (cm) after one
+    similarity over all dates (stages.evaluate.season_rmse_cm), issue 5's "trajectory RMSE per date"."""
+    import csv
+
+    from scipy.spatial.transform import Rotation
+
+    from pipeline.survey import open_survey
+    from stages.evaluate import interpolate_positions, season_rmse_cm
+
+    rig = json.loads((staging / "rig.json").read_text()) if (staging / "rig.json").exists() else {}
+    T_cam_base = np.linalg.inv(np.asarray(rig["camera"], float)) if "camera" in rig else np.eye(4)
+    with open(staging / "keyframes.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    mapped, true = {}, {}
+    for date in sorted({r["date"] for r in rows}):
+        path = ref.surveys_root / ref.field / date
+        if not path.is_dir():
+            continue
+        truth = open_survey(path, config.validate_, validate=False).ground_truth()
+        if truth is None or truth.trajectory is None:
+            continue
+        rr = [r for r in rows if r["date"] == date]
+        T = np.tile(np.eye(4), (len(rr), 1, 1))
+        T[:, :3, :3] = Rotation.from_quat([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rr]).as_matrix()
+        T[:, :3, 3] = [[float(r[k]) for k in ("x", "y", "z")] for r in rr]
+        mapped[date] = (T @ T_cam_base)[:, :3, 3]
+        true[date] = interpolate_positions(np.array([float(r["t"]) for r in rr]), np.asarray(truth.trajectory.t),
+                                           np.asarray(truth.trajectory.T_world_base)[:, :3, 3])
+    return season_rmse_cm(mapped, true) if len(mapped) > 1 else {}
+
+
 def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest: StageResult,
                  keyframes: StageResult | None, sfm: StageResult | None, grid: StageResult | None, camera_eval: StageResult | None,
                  plants: StageResult | None, gpc: StageResult | None, lidar_eval: StageResult | None) -> str | None:
-    """Stage the date's files, write metrics.json and publish them; returns the version name (None: nothing to publish)."""
-    from stages.reloc import run_reloc_index, save_index
+    """Merge the date into the season of the version it extends, stage the merged map, write metrics.json and
+    report.html, and publish; returns the version name (None: nothing to publish)."""
+    from pipeline.steps.season import base_version, merge_date
 
     field = field_of(ingest)
-    if field.origin is None or not field.referenced or (grid is None and gpc is None):
+    if field.origin is None or not field.referenced or grid is None or sfm is None or keyframes is None:
         return None
     from pipeline import geodesy
 
     frame = geodesy.LocalFrame(field.origin.lat, field.origin.lon, field.origin.alt)
-    built_from = {r.stage: r.ref for r in (ingest, keyframes, sfm, grid, camera_eval, plants, gpc, lidar_eval) if r is not None}
-    inputs_sha256 = hashlib.sha256(json.dumps({"results": built_from, "config": config.sha256()},
-                                              sort_keys=True).encode()).hexdigest()
     store = MapStore(store_root)
+    parent = base_version(store, ref.field, ref.date)
+    built_from = {r.stage: r.ref for r in (ingest, keyframes, sfm, grid, camera_eval, plants, gpc, lidar_eval) if r is not None}
+    inputs_sha256 = hashlib.sha256(json.dumps({"results": built_from, "config": config.sha256(),
+                                               "parent": parent.name if parent else None}, sort_keys=True).encode()).hexdigest()
     latest = store.latest(ref.field)
     if latest is not None and any(v.name == latest and v.inputs_sha256 == inputs_sha256 for v in store.versions(ref.field)):
         return latest  # nothing changed since LATEST was published (the store checks again under its lock)
+    merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants)
     with tempfile.TemporaryDirectory(prefix="farmmap-publish-") as tmp:
         staging = Path(tmp)
         _copy(ingest, ["rig.json"], staging)
-        _copy(grid, ["grid", "destinations.json"], staging)
-        _copy(sfm, ["sfm", "keyframes.csv"], staging)
-        _copy(gpc, ["gpc.ply", "gpc.laz"], staging)
-        _copy(plants, ["plants.csv", "plants.geojson"], staging)
-        if sfm is not None and keyframes is not None:
-            import pycolmap
+        _stage_merged(staging, merged, ref, field, frame, config, keyframes, sfm, grid)
+        if gpc is not None:  # this date's G-PC, moved into the common frame
+            from dataclasses import replace
 
-            rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))
-            index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
-            save_index(index.index, staging / "reloc")
+            from pipeline.steps.lidar import load_gpc
+            from stages.gpc.io import write_laz, write_ply
+
+            C = merged.corrections[ref.date]
+            cloud = load_gpc(gpc)
+            cloud = replace(cloud, points=cloud.points @ C[:3, :3].T + C[:3, 3], normals=cloud.normals @ C[:3, :3].T)
+            write_ply(cloud, staging / "gpc.ply")
+            write_laz(cloud, staging / "gpc.laz", frame)
+        _season_plants(staging, merged, frame)
         edge_tiles = write_edge_tiles(staging, dict(field.edge_nodes), frame) if field.edge_nodes else {}
         date_metrics: dict[str, object] = {}
         if camera_eval is not None:
             date_metrics["camera"] = json.loads((camera_eval.path / "metrics.json").read_text())
+            date_metrics["camera"]["query_errors_cm"] = [q["error_cm"] for q in camera_eval.report().get("queries", [])]
         if lidar_eval is not None:
             date_metrics["lidar"] = json.loads((lidar_eval.path / "metrics.json").read_text())
+        season_parent = merged.parent
+        earlier = (dict(season_parent.read_json("metrics.json").get("dates", {}))
+                   if season_parent is not None and "metrics.json" in season_parent.files else {})
+        earlier.pop(ref.date, None)
         timings = {r.stage: r.report().get("seconds") for r in (sfm, grid, gpc, plants) if r is not None}
-        metrics = {"dates": {ref.date: date_metrics}, "timings_s": timings, "edge_tiles": edge_tiles}
-        (staging / "metrics.json").write_text(json.dumps(metrics, indent=2))
-        errors = {}
-        if camera_eval is not None:
-            errors[ref.date] = [q["error_cm"] if q.get("ok") else float("nan")
-                                for q in camera_eval.report().get("queries", [])]
-        write_report_html(staging, f"farmmap {ref.field}: map of {ref.date}", errors)
-        fields = {"dates": [ref.date], "origin": field.origin.model_dump(), "utm_epsg": frame.utm_epsg,
-                  "config_sha256": config.sha256(), "code_version": code_version(), "metrics": metrics, "inputs_sha256": inputs_sha256}
-        return store.publish(ref.field, staging, fields)
+        report = merged.report
+        merge = {"parent": report["parent"], "visual": report["visual"], "n_plants": report.get("n_plants"),
+                 "n_cross_outliers": report.get("n_cross_outliers"),
+                 "corrections": {d: v["correction"] for d, v in report["dates"].items()},
+                 "placed_by": {d: v["placed_by"] for d, v in report["dates"].items()}}
+        if rmse := _season_truth_rmse(staging, ref, config):
+            merge["trajectory_rmse_cm"] = rmse
+        if np.isfinite(report.get("plant_centre_consistency_rms_m") or np.nan):  # absent without plants on two dates
+            merge["plant_centre_consistency_rms_cm"] = report["plant_centre_consistency_rms_m"] * 100.0
+        metrics = {"dates": {**earlier, ref.date: date_metrics}, "merge": merge,
+                   "timings_s": {**timings, "merge": report.get("elapsed_s")}, "edge_tiles": edge_tiles}
+        (staging / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float))
+        errors = {d: [e if e is not None else float("nan") for e in m.get("camera", {}).get("query_errors_cm", [])]
+                  for d, m in metrics["dates"].items()}
+        dates = sorted(metrics["dates"])
+        write_report_html(staging, f"farmmap {ref.field}: season map {dates[0]} .. {dates[-1]}", errors)
+        fields = {"dates": dates, "origin": field.origin.model_dump(), "utm_epsg": frame.utm_epsg,
+                  "config_sha256": config.sha256(), "code_version": code_version(), "metrics": metrics,
+                  "inputs_sha256": inputs_sha256}
+        return store.publish(ref.field, staging, fields, parent=parent.name if parent else None)

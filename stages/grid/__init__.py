@@ -20,6 +20,7 @@ from stages.grid.grid import (
     cell_of,
     cells_of,
     joined_segments,
+    moved_grid,
     size_key,
 )
 from stages.grid.mesh import MeshMap, build_mesh_map
@@ -49,6 +50,7 @@ __all__ = [
     "fit_ground_plane",
     "grid_axes",
     "joined_segments",
+    "moved_grid",
     "neighbour_offset",
     "principal_direction",
     "rmse_eq1_cm",

@@ -103,6 +103,17 @@ def cell_centre(grid: OccupancyGrid, row: int, col: int) -> NDArray[np.float64]:
     return np.asarray(cell_centres(grid, np.array([[row, col]]))[0], dtype=np.float64)
 
 
+def moved_grid(grid: OccupancyGrid, T: NDArray[np.float64]) -> OccupancyGrid:
+    """The same cells carried by a rigid transform T (4, 4) of the map (e.g. a seasonal-merge correction): the
+    origin and axes turn by T's heading and move by its horizontal translation; the cells do not change. T's small
+    roll and pitch (a correction between two levelled maps) are left out, as the grid lies on the ground plane."""
+    T = np.asarray(T, dtype=np.float64)
+    yaw = float(np.arctan2(T[1, 0], T[0, 0]))
+    R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+    return OccupancyGrid(grid.cell_size_m, grid.rows, grid.cols, R @ grid.origin_xy + T[:2, 3], R @ grid.col_axis,
+                         R @ grid.row_axis, grid.accessible.copy(), T[:3, :3] @ grid.up)
+
+
 def joined_segments(
     positions: NDArray[np.float64], config: GridConfig, times: NDArray[np.float64] | None = None
 ) -> NDArray[np.bool_]:

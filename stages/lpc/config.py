@@ -12,6 +12,13 @@ class LpcConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
+    max_range_m: float = Field(
+        12.0, gt=0,
+        description="L-PC points farther than this horizontally from the local origin are left out before "
+        "registration, and the G-PC is cropped to the same disc around the guess (grown by the gate and "
+        "crop_margin_m): a 30 m spinning-lidar sweep would otherwise pull in the whole field (FPFH over millions of "
+        "G-PC points, minutes per query), and its far rings are the sparsest and noisiest part.",
+    )
     voxel_m: float = Field(
         0.03, gt=0, description="The L-PC is down-sampled to this voxel (open3d voxel_down_sample) before the ICP."
     )

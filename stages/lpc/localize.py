@@ -77,11 +77,15 @@ def _yaw(T: NDArray[np.float64]) -> float:
 
 
 def _crop(gpc: GpcLike, local_xyz: NDArray[np.float64], guess: NDArray[np.float64], grow: float) -> NDArray[np.int64]:
-    """Indices of the G-PC points inside the guessed L-PC footprint's xy box grown by `grow`."""
+    """Indices of the G-PC points within `grow` (horizontally) of a guessed L-PC point: a spinning lidar's L-PC is
+    a set of rings, and the G-PC between them has nothing to match (and would cost FPFH time)."""
     xy = (local_xyz @ guess[:3, :3].T + guess[:3, 3])[:, :2]
     lo, hi = xy.min(axis=0) - grow, xy.max(axis=0) + grow
-    inside = np.all((gpc.points[:, :2] >= lo) & (gpc.points[:, :2] <= hi), axis=1)
-    return np.flatnonzero(inside)
+    inside = np.flatnonzero(np.all((gpc.points[:, :2] >= lo) & (gpc.points[:, :2] <= hi), axis=1))
+    cell = grow / 2  # the footprint thinned to cells of grow / 2: a point within grow / 2 of one is within grow
+    seeds = np.unique(np.floor(xy / cell), axis=0) * cell + cell / 2
+    d, _ = cKDTree(seeds).query(gpc.points[inside, :2], distance_upper_bound=grow + cell)
+    return inside[d <= grow + cell * 0.7072]
 
 
 def _verify(
@@ -134,6 +138,11 @@ def localize_lpc(
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 10:
         raise InputError(f"localize_lpc: expected an (M >= 10, 3) L-PC, got shape {pts.shape}")
     pts = pts[np.isfinite(pts).all(axis=1)]
+    n_in = len(pts)
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) <= config.max_range_m]
+    if len(pts) < 10:
+        raise InputError(f"localize_lpc: {len(pts)} of {n_in} L-PC points lie within lpc.max_range_m = "
+                         f"{config.max_range_m} m of the local origin (need 10)")
     o3d.utility.random.seed(config.seed)
     local = cloud(pts).voxel_down_sample(config.voxel_m)
     local.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=config.normal_radius_m, max_nn=30))
@@ -147,7 +156,12 @@ def localize_lpc(
     if len(idx) < 10:
         return LpcResult(False, guess if guess is not None else identity, 0.0, math.inf, "no G-PC points around the guess")
     target = cloud(gpc.points[idx], gpc.normals[idx])
-    local_f, target_f = features(local, config), features(target, config)
+    local_f = features(local, config)
+    if guess is None:
+        target_f = features(target, config)
+    else:  # only map keypoints the gated matching can reach: within the gate of a guessed L-PC keypoint
+        near = np.asarray(local_f[0].points) @ guess[:3, :3].T + guess[:3, 3]
+        target_f = features(target, config, near, config.gate_radius_m)
     candidates: list[NDArray[np.float64]] = []
     if guess is None:
         candidates.append(global_ransac(local_f, target_f, config))
@@ -172,7 +186,8 @@ def localize_lpc(
     if ok and math.isnan(s_fit):
         reasons.append(f"only {n_s} structure points: verified on the ground alone")
     report = {
-        "n_local": int(len(pts)),
+        "n_local": int(n_in),
+        "n_local_in_range": int(len(pts)),
         "n_local_down": int(len(local_xyz)),
         "n_map": int(len(idx)),
         "n_keypoints": [len(local_f[0].points), len(target_f[0].points)],

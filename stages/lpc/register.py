@@ -35,14 +35,25 @@ def cloud(points: NDArray[np.float64], normals: NDArray[np.float64] | None = Non
     return pcd
 
 
-def features(pcd: o3d.geometry.PointCloud, config: LpcConfig) -> Features:
-    """Keypoints (voxel down-sampled) and their FPFH descriptors (K, 33)."""
+def features(pcd: o3d.geometry.PointCloud, config: LpcConfig, near: NDArray[np.float64] | None = None,
+             radius: float = 0.0) -> Features:
+    """Keypoints (voxel down-sampled) and their FPFH descriptors (K, 33).
+
+    near (P, 3), radius: only the keypoints within radius of one of these points get a descriptor and are returned
+    (the gated matching never looks elsewhere); their neighbourhoods still use every keypoint, so the descriptors
+    are those of the whole cloud.
+    """
     kp = pcd.voxel_down_sample(config.feature_voxel_m)
     kp.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=config.fpfh_normal_radius_m, max_nn=30))
     kp.orient_normals_to_align_with_direction(np.array([0.0, 0.0, 1.0]))
     search = o3d.geometry.KDTreeSearchParamHybrid(radius=config.fpfh_radius_m, max_nn=100)
-    fpfh = reg.compute_fpfh_feature(kp, search)  # type: ignore[call-arg]  # the stub drops indices' default (all)
-    return kp, np.asarray(fpfh.data, dtype=np.float64).T
+    if near is None:
+        fpfh = reg.compute_fpfh_feature(kp, search)  # type: ignore[call-arg]  # the stub drops indices' default (all)
+        return kp, np.asarray(fpfh.data, dtype=np.float64).T
+    d, _ = cKDTree(near).query(np.asarray(kp.points), distance_upper_bound=radius)
+    sel = np.flatnonzero(np.isfinite(d))
+    fpfh = reg.compute_fpfh_feature(kp, search, sel.tolist())
+    return kp.select_by_index(sel.tolist()), np.asarray(fpfh.data, dtype=np.float64).T
 
 
 def _checkers(config: LpcConfig) -> list[reg.CorrespondenceChecker]:

@@ -4,15 +4,17 @@ Modules: config (SeasonConfig), types (DateMap inputs, Registration,
 CrossDateConstraint, SeasonError), register (plant-centre registration by a
 yaw x translation vote and robust ICP), posegraph (keyframes, the gtsam graph,
 LM, g2o), plants (ids across dates, growth, flags), state (what the next merge
-starts from), merge (merge_season, the stage).
+starts from), visual (cross-date constraints from relocalised keyframes), merge
+(merge_season, the stage).
 """
 
-from stages.season.config import PoseGraphConfig, RegistrationConfig, SeasonConfig, TrackConfig
+from stages.season.config import PoseGraphConfig, RegistrationConfig, SeasonConfig, TrackConfig, VisualConfig
 from stages.season.merge import SeasonResult, merge_season, write_posegraph
 from stages.season.plants import DatePlantFlags, PlantTrack, SeasonPlant, TrackBook
 from stages.season.register import register_centres
 from stages.season.state import SeasonState
 from stages.season.types import CrossDateConstraint, DateGnss, DateMap, DatePlants, Registration, SeasonError
+from stages.season.visual import visual_constraint
 
 __all__ = [
     "CrossDateConstraint",
@@ -31,7 +33,9 @@ __all__ = [
     "SeasonState",
     "TrackBook",
     "TrackConfig",
+    "VisualConfig",
     "merge_season",
     "register_centres",
+    "visual_constraint",
     "write_posegraph",
 ]

@@ -173,6 +173,27 @@ class TrackConfig(BaseModel):
     )
 
 
+class VisualConfig(BaseModel):
+    """Cross-date constraints from the new date's keyframes relocalised in the previous map (season/visual.py)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    max_keyframes: int = Field(
+        40, ge=3, description="At most this many of the new date's keyframes, spread evenly, are relocalised.",
+    )
+    min_pairs: int = Field(6, ge=3, description="Fewer relocalised keyframes agreeing on one transform: no constraint.")
+    inlier_threshold_m: float = Field(
+        0.10, gt=0, description="RANSAC inlier distance of a relocalised camera centre to the fitted transform.",
+    )
+    max_scale_error: float = Field(
+        0.03, gt=0, description="Both maps are metric: a fitted scale further than this from one refuses the constraint.",
+    )
+    min_sigma_m: float = Field(
+        0.02, gt=0, description="Floor of the constraint's translation sigma (relocalisation errors of one survey are "
+                                "correlated, so the pairs are not counted as independent).",
+    )
+
+
 class SeasonConfig(BaseModel):
     """The seasonal merge: cross-date registration, the gtsam season graph and plant tracks."""
 
@@ -186,3 +207,4 @@ class SeasonConfig(BaseModel):
     registration: RegistrationConfig = Field(default_factory=RegistrationConfig, description="Cross-date registration.")
     graph: PoseGraphConfig = Field(default_factory=PoseGraphConfig, description="The season pose graph.")
     tracks: TrackConfig = Field(default_factory=TrackConfig, description="Plant ids across dates.")
+    visual: VisualConfig = Field(default_factory=VisualConfig, description="Cross-date constraints from relocalisation.")

@@ -69,7 +69,9 @@ class SeasonState:
             dates = d["dates"]
             kfs = tuple(Keyframes(x["date"], A(x["t"]), A(x["T_own"]).reshape(-1, 4, 4),
                                   A(x["gnss_xyz"]).reshape(-1, 3), A(x["gnss_sigma"]).reshape(-1, 3)) for x in dates)
-            plants = tuple(DatePlants(A(x["centres"]), A(x["radius_m"]), A(x["height_m"])) for x in dates)
+            # a date without plants round-trips as [] (shape (0,)): give it back its (0, 2) shape
+            P = lambda v: A(v) if len(v) else np.zeros((0, 2))  # noqa: E731
+            plants = tuple(DatePlants(P(x["centres"]), A(x["radius_m"]), A(x["height_m"])) for x in dates)
             structure = tuple(None if x["structure"] is None else A(x["structure"]) for x in dates)
             poses = tuple(A(x["poses"]).reshape(-1, 4, 4) for x in dates)
             cons = tuple(CrossDateConstraint(c["date_a"], c["date_b"], A(c["T_a_b"]), A(c["covariance"]),

@@ -5,11 +5,13 @@ Pure stage functions over typed inputs and one config (TrajectoryConfig):
 - odometry.kiss_icp_odometry: kiss-icp through its Python API, streaming, with the
   conditioning of each registration (degeneracy.py) and with_disagreement against wheel odometry/GNSS;
 - pushbroom.assemble_pushbroom: 2-D scans placed by the trajectory, streamed in chunks (seed 001 §2.3);
-- fusion.fuse_trajectory: lidar + wheel odometry + GNSS in a robust gtsam pose graph, field ENU;
+- camera.camera_base_trajectory / keys_with_keyframes: the camera map's base_link poses as a fusion input;
+- fusion.fuse_trajectory: lidar + wheel odometry + camera map + GNSS in a robust gtsam pose graph, field ENU;
 - g2o.write_g2o / read_g2o / optimise_pose_graph.
 """
 
 from stages.trajectory import se3
+from stages.trajectory.camera import camera_base_trajectory, keys_with_keyframes
 from stages.trajectory.config import TrajectoryConfig, kiss_config
 from stages.trajectory.deskew import deskew, sweep_motion
 from stages.trajectory.fusion import FusedTrajectory, fuse_trajectory
@@ -20,6 +22,6 @@ from stages.trajectory.pushbroom import PushbroomReport, assemble_pushbroom
 
 __all__ = [
     "FusedTrajectory", "GnssEnu", "OdometryResult", "PushbroomReport", "TrajectoryConfig", "assemble_pushbroom",
-    "deskew", "fuse_trajectory", "gnss_enu", "kiss_config", "kiss_icp_odometry", "optimise_pose_graph", "read_g2o",
-    "se3", "sweep_motion", "with_disagreement", "write_g2o",
+    "camera_base_trajectory", "deskew", "fuse_trajectory", "gnss_enu", "keys_with_keyframes", "kiss_config",
+    "kiss_icp_odometry", "optimise_pose_graph", "read_g2o", "se3", "sweep_motion", "with_disagreement", "write_g2o",
 ]

@@ -170,6 +170,24 @@ class FusionConfig(BaseModel):
         0.02, gt=0,
         description="Loose sigma of roll and pitch per key interval of the planar wheel odometry lifted to 3-D.",
     )
+    camera_sigma_m: float = Field(
+        0.003, gt=0,
+        description="Floor of the translation sigma of a camera-map increment between consecutive keyframes (measured "
+                    "on the demo date: 0.3-4 mm per 0.5 s keyframe interval).",
+    )
+    camera_sigma_per_m: float = Field(
+        0.015, ge=0,
+        description="Camera-map translation sigma per metre travelled: its metric scale is the wheel odometry's "
+                    "(1-2 % off; the demo date's camera map is 1.2 % short).",
+    )
+    camera_sigma_rad: float = Field(
+        0.001, gt=0,
+        description="Rotation sigma of a camera-map increment between consecutive keyframes (measured: 0.2-0.7 mrad).",
+    )
+    camera_max_gap_s: float = Field(
+        2.0, gt=0,
+        description="Consecutive keyframes farther apart in time than this get no camera factor (a gap in the map).",
+    )
     gnss_sigma_m: float = Field(2.0, gt=0, description="Horizontal 1-sigma of a fix whose accuracy is unknown.")
     gnss_vertical_factor: float = Field(2.0, gt=0, description="Vertical sigma as a multiple of the horizontal one.")
     gnss_max_dt_s: float = Field(
@@ -202,6 +220,13 @@ class FusionConfig(BaseModel):
     prior_roll_pitch_sigma_rad: float = Field(
         0.1, gt=0,
         description="Sigma of the first key's roll and pitch about level.",
+    )
+    level_sigma_rad: float = Field(
+        0.02, ge=0,
+        description="Tilt sigma of base_link about level on every key (gtsam AttitudeFactorPose3: body up = ENU up): "
+                    "nothing else fixes the absolute roll and pitch (no IMU; relative odometry is blind to them, and a "
+                    "standard receiver's slowly drifting altitude tilts a short track by degrees). A field's slope "
+                    "and ruts are a few degrees; 0 disables.",
     )
     max_iterations: int = Field(
         100, ge=1,

@@ -9,8 +9,13 @@ graph can be written as g2o); gtsam's Pose3 tangent is [rotation, translation]:
   disagreed with a reference, then moved to base_link with Pose3.AdjointMap;
 - wheel odometry: BetweenFactorPose3 of the planar increment lifted to 3-D,
   z/roll/pitch loosely constrained, sigma growing with distance;
+- camera map (optional): BetweenFactorPose3 of the base_link increment between
+  consecutive keyframes (camera.py: relative motion only, so the camera map's
+  georegistration error stays out), sigma growing with distance (its scale);
 - GNSS: GPSFactor (GPSFactorArm with the antenna lever arm from rig.yaml) on
   the nearest key, the fix moved by the initial guess's motion over the gap;
+- level: AttitudeFactorPose3 on every key (body up = ENU up, level_sigma_rad), the
+  only absolute roll/pitch information without an IMU;
 - robust kernels via gtsam.noiseModel.Robust.Create (Cauchy/Huber/Tukey).
 Solved with gtsam.LevenbergMarquardtOptimizer; gtsam.Marginals summarises the
 uncertainty. The odometry frame is aligned to ENU by the GNSS factors (the
@@ -30,6 +35,7 @@ from numpy.typing import NDArray
 from pipeline.errors import InputError
 from pipeline.types import Odometry, Trajectory
 from stages.trajectory import se3
+from stages.trajectory.camera import key_indices
 from stages.trajectory.config import FusionConfig, TrajectoryConfig
 from stages.trajectory.degeneracy import weak_axes
 from stages.trajectory.inputs import GnssEnu, align_2d, robust
@@ -120,14 +126,37 @@ def _wheel_factors(wheel: Odometry, t_keys: F64, f: FusionConfig) -> list[tuple[
     return out
 
 
-def _initial(t_keys: F64, lidar_f: list, wheel_f: list, gnss: GnssEnu | None, lever: F64) -> tuple[F64, dict[str, Any]]:
-    """Initial poses (M, 4, 4): the chain of increments (lidar where trusted, else wheel), aligned to GNSS."""
+def _camera_factors(camera: Trajectory, t_keys: F64, f: FusionConfig) -> list[tuple[int, int, F64, F64]]:
+    """(key a, key b, T_rel base (4, 4), sigmas (6,) gtsam order) between consecutive keyframes that are keys."""
+    k = key_indices(t_keys, camera.t)
+    T = np.asarray(camera.T_world_base)
+    out = []
+    for j in range(len(k) - 1):
+        a, b = int(k[j]), int(k[j + 1])
+        if a < 0 or b <= a or camera.t[j + 1] - camera.t[j] > f.camera_max_gap_s:
+            continue
+        rel = se3.inv(T[j]) @ T[j + 1]
+        s_t = f.camera_sigma_m + f.camera_sigma_per_m * float(np.linalg.norm(rel[:3, 3]))
+        out.append((a, b, rel, np.array([f.camera_sigma_rad] * 3 + [s_t] * 3)))
+    return out
+
+
+def _initial(t_keys: F64, lidar_f: list, wheel_f: list, camera_f: list, gnss: GnssEnu | None,
+             lever: F64) -> tuple[F64, dict[str, Any]]:
+    """Initial poses (M, 4, 4): the chain of increments (camera map, else lidar where trusted, else wheel), aligned
+    to GNSS. A camera increment spanning several keys is split along its screw motion by time."""
     rel = [np.eye(4) for _ in range(len(t_keys) - 1)]
     for i, T, _ in wheel_f:
         rel[i] = T
     for i, T, _, inflated in lidar_f:
         if not inflated:
             rel[i] = T
+    for a, b, T, _ in camera_f:
+        xi = se3.se3_log(T[None])[0]
+        s = (t_keys[a:b + 1] - t_keys[a]) / (t_keys[b] - t_keys[a])
+        P = se3.se3_exp(s[:, None] * xi[None])
+        for i in range(a, b):
+            rel[i] = se3.inv(P[i - a]) @ P[i - a + 1]
     chain = [np.eye(4)]
     for T in rel:
         chain.append(chain[-1] @ T)
@@ -144,12 +173,14 @@ def _initial(t_keys: F64, lidar_f: list, wheel_f: list, gnss: GnssEnu | None, le
 
 def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryResult | None = None,
                     T_base_lidar: F64 | None = None, wheel: Odometry | None = None, gnss: GnssEnu | None = None,
-                    gnss_lever_arm: F64 | None = None) -> FusedTrajectory:
+                    gnss_lever_arm: F64 | None = None, camera: Trajectory | None = None) -> FusedTrajectory:
     """Fused base_link trajectory in ENU at t_keys (M,) (e.g. the lidar sweep times, or decimated odometry times).
 
     lidar + T_base_lidar (4, 4): kiss_icp_odometry's result and the lidar mount.
     wheel: planar wheel odometry in its own frame. gnss: fixes in ENU (inputs.gnss_enu).
     gnss_lever_arm (3,): antenna position in base_link (rig.yaml), default the origin.
+    camera: base_link poses of the camera map at its keyframe times (camera.camera_base_trajectory); only
+    keyframes that are keys (camera.keys_with_keyframes) give factors, and only its relative motion is used.
     Without GNSS the world is the odometry frame at the first key.
     """
     f = config.fusion
@@ -163,8 +194,9 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
     lidar_f = (_lidar_factors(lidar, T_base_lidar, t_keys, config)
                if lidar is not None and T_base_lidar is not None else [])
     wheel_f = _wheel_factors(wheel, t_keys, f) if wheel is not None else []
+    camera_f = _camera_factors(camera, t_keys, f) if camera is not None and len(camera) >= 2 else []
     gnss = gnss if gnss is not None and len(gnss) else None
-    init, init_info = _initial(t_keys, lidar_f, wheel_f, gnss, lever)
+    init, init_info = _initial(t_keys, lidar_f, wheel_f, camera_f, gnss, lever)
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     for i, T in enumerate(init):
         values.insert(i, gtsam.Pose3(T))
@@ -173,10 +205,16 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
         graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(T), noise))
     for i, T, sig in wheel_f:
         graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(T), _noise(sig, f.odometry_kernel, f.odometry_kernel_k)))
+    for a, b, T, sig in camera_f:
+        graph.add(gtsam.BetweenFactorPose3(a, b, gtsam.Pose3(T), _noise(sig, f.odometry_kernel, f.odometry_kernel_k)))
     rp = f.prior_roll_pitch_sigma_rad
     # With GNSS the fixes place the graph in ENU and the prior only levels it; without, it anchors the odometry frame.
     prior = [rp, rp, np.pi] + [1e3] * 3 if gnss is not None else [rp, rp, f.prior_yaw_sigma_rad] + [f.prior_sigma_m] * 3
     graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(init[0]), gtsam.noiseModel.Diagonal.Sigmas(np.array(prior))))
+    if f.level_sigma_rad > 0:  # the platform stands on near-level ground: its up axis is ENU up
+        up, level = gtsam.Unit3(np.array([0.0, 0.0, 1.0])), gtsam.noiseModel.Isotropic.Sigma(2, f.level_sigma_rad)
+        for i in range(len(t_keys)):
+            graph.add(gtsam.AttitudeFactorPose3(i, up, level, up))
     gnss_key = _gnss_factors(graph, gnss, t_keys, init, lever, f) if gnss is not None else np.zeros(0, np.int64)
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(f.max_iterations)
@@ -187,7 +225,8 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
     poses = np.stack([result.atPose3(i).matrix() for i in range(len(t_keys))])
     report: dict[str, Any] = {
         "n_keys": len(t_keys), "n_lidar_factors": len(lidar_f), "n_lidar_inflated": sum(x[3] for x in lidar_f),
-        "n_wheel_factors": len(wheel_f), **init_info,
+        "n_wheel_factors": len(wheel_f), "n_camera_factors": len(camera_f),
+        "n_camera_keyframes": 0 if camera is None else len(camera), **init_info,
         "error_initial": float(err0), "error_final": float(graph.error(result)), "iterations": int(opt.iterations()),
     }
     if gnss is not None:

@@ -65,7 +65,7 @@ def test_lidar_steps_on_a_short_demo_survey(tmp_path: Path) -> None:
             assert (result.path / name).stat().st_size > 0, f"{result.ref}: {name}"
 
     tr = traj.report()
-    assert tr["source"] == "kiss_icp" and tr["lidar"]["n_sweeps"] >= 140  # 10 Hz spinning lidar over 15 s
+    assert tr["source"] == "kiss_icp+wheel" and tr["lidar"]["n_sweeps"] >= 140  # 10 Hz spinning lidar over 15 s
     assert set(tr["sweeps"]) >= {"cloud:lidar_top", "scan:lidar_centre"}
     assert tr["fusion"]["n_gnss"] > 30 and tr["g2o"]["vertices"] == tr["n_keys"]
 

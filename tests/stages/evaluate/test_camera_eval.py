@@ -98,3 +98,16 @@ def test_position_errors_are_base_link_distances_in_the_map_frame(lanes):
     summary = error_summary_cm(errors)
     assert summary["median"] == pytest.approx(2.5) and summary["max"] == pytest.approx(5.0)
     assert error_summary_cm(np.array([np.nan])) == {}
+
+
+def test_season_rmse_shows_a_date_left_off_by_its_gnss_bias():
+    from stages.evaluate import season_rmse_cm
+
+    rng = np.random.default_rng(0)
+    truth = {d: rng.uniform(0, 10, (40, 3)) for d in ("a", "b")}
+    merged = {d: p + [5.0, 2.0, 0.0] for d, p in truth.items()}  # one common offset: aligned away
+    assert max(season_rmse_cm(merged, truth).values()) < 1e-6
+    apart = {"a": truth["a"], "b": truth["b"] + [1.5, 0.0, 0.0]}  # date b keeps its own 1.5 m bias
+    rmse = season_rmse_cm(apart, truth)
+    assert rmse["a"] > 50 and rmse["b"] > 50
+    assert season_rmse_cm({}, truth) == {}

@@ -15,6 +15,7 @@ import farm_field as ff
 import numpy as np
 import pytest
 
+from pipeline.errors import InputError
 from stages.gpc import Gpc
 from stages.lpc import LpcConfig, localize_lpc, lpc_growth_curve, pose_error
 
@@ -111,3 +112,10 @@ def test_error_against_lpc_length(gpc: Gpc) -> None:
     assert all(s.ok for s in steps)
     assert all(s.translation_error_mm <= 13.0 for s in steps)  # the seed's 4-13 mm
     assert steps[-1].length_cm > steps[0].length_cm + 150
+
+
+def test_lpc_beyond_max_range_is_a_clear_error(gpc: Gpc) -> None:
+    """Points beyond lpc.max_range_m of the local origin are left out; none left: one line naming the key."""
+    far = np.column_stack([np.full(50, 20.0), np.linspace(-1, 1, 50), np.zeros(50)])
+    with pytest.raises(InputError, match=r"lpc.max_range_m = 12.0 m"):
+        localize_lpc(far, gpc, np.eye(4), LpcConfig())

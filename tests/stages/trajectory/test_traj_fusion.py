@@ -95,7 +95,7 @@ def test_wheel_only_keeps_the_odometry_frame_and_g2o_round_trip(flat_run: Run, t
     fused = fuse_trajectory(keys, flat_run.config, wheel=wheel)
     assert np.abs(fused.T_world_base - P[::10]).max() < 1e-4  # no GNSS: the world is the odometry frame
     counts = write_g2o(fused.graph, fused.values, tmp_path / "fused.g2o")
-    assert counts == {"vertices": len(keys), "edges": len(keys) - 1, "factors_left_out": 1}  # the prior
+    assert counts == {"vertices": len(keys), "edges": len(keys) - 1, "factors_left_out": 1 + len(keys)}  # priors, level
     graph, values = read_g2o(tmp_path / "fused.g2o")
     assert graph.size() == len(keys) - 1 and values.size() == len(keys)
     assert np.abs(values.atPose3(7).matrix() - fused.T_world_base[7]).max() < 1e-6

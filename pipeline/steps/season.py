@@ -1,0 +1,156 @@
+"""The seasonal merge step: the date just built, merged into the season of the version it extends.
+
+ARCHITECTURE: the merge reads the parent version from the map store, not from
+Dagster. The version a date extends is the newest one whose dates all come
+before it (so a rerun of the latest date with changed inputs replaces that date
+instead of adding it twice); a date older than the latest version's dates is
+refused with a clear error, as the merge adds dates in order.
+
+The date enters the merge (stages.season) as a DateMap in its own frame: its
+base_link keyframe poses (camera map and rig), its GNSS fixes and, when the
+lidar map was built, its plants. The cross-date constraint comes from the new
+date's keyframes relocalised in the parent's camera map (stages.season.visual)
+and, with plants on both dates, from plant-centre registration. The parent's
+season.json holds the season's state, so the merge starts from the previous
+version's optimised graph (issue 5, "cheap updates").
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from pipeline.artefacts import StageResult
+from pipeline.config import FarmmapConfig
+from pipeline.errors import InputError
+from pipeline.steps.common import read_csv
+from pipeline.steps.lidar import _gnss as gnss_fixes
+from pipeline.store import MapStore, MapVersion, load_map
+
+F64 = NDArray[np.float64]
+SEASON_JSON = "season.json"
+
+
+@dataclass(eq=False)
+class Merged:
+    """The merge of one date: the stage's result, the version it extends, and what the step measured."""
+
+    result: Any  # stages.season.SeasonResult
+    parent: MapVersion | None
+    corrections: dict[str, F64]  # date -> T_common_own
+    previous_corrections: dict[str, F64]  # the parent's, for re-moving the parent's products
+    report: dict[str, Any]
+
+
+def base_version(store: MapStore, field: str, date: str) -> MapVersion | None:
+    """The version date D extends: LATEST when all its dates are before D; when D is LATEST's newest date (a rerun
+    with changed inputs), the newest ancestor without it. InputError when LATEST holds a date after D."""
+    name = store.latest(field)
+    if name is None:
+        return None
+    version = load_map(store, field, name)
+    if version.dates and max(version.dates) > date:
+        raise InputError(f"{store.version_path(field, name)}: date {date} is older than the map's dates "
+                         f"{version.dates}: the seasonal merge adds dates in order (rebuild the season from its first date)")
+    while version.dates and max(version.dates) >= date:
+        if version.parent is None:
+            return None
+        version = load_map(store, field, version.parent)
+    return version
+
+
+def _camera_keyframes(sfm: StageResult) -> tuple[list[str], F64, F64]:
+    """Image names, times (K,) and camera-to-world poses (K, 4, 4) of the camera map, in time order."""
+    from scipy.spatial.transform import Rotation
+
+    rows = sorted(read_csv(sfm.path / "keyframes.csv"), key=lambda r: float(r["t"]))
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rows]).as_matrix()
+    T[:, :3, 3] = [[float(r[k]) for k in ("x", "y", "z")] for r in rows]
+    return [r["image"] for r in rows], np.array([float(r["t"]) for r in rows]), T
+
+
+def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResult | None, config: FarmmapConfig):
+    """The date's DateMap (own frame): base_link keyframe poses, GNSS fixes, plants (none without the lidar map)."""
+    from stages.season import DateGnss, DateMap, DatePlants
+
+    _, t, T_cam = _camera_keyframes(sfm)
+    rig = json.loads((ingest.path / "rig.json").read_text())
+    T_base = T_cam @ np.linalg.inv(np.asarray(rig["camera"], float)) if "camera" in rig else T_cam
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    fixes = gnss_fixes(ingest, config)
+    gnss = None
+    if fixes is not None:  # the antenna's fixes, moved to base_link by the lever arm turned with the nearest keyframe
+        xyz = fixes.xyz
+        if "gnss" in rig:
+            near = np.clip(np.searchsorted(t[keep], fixes.t), 0, int(keep.sum()) - 1)
+            lever = np.asarray(rig["gnss"], float)[:3, 3]
+            xyz = xyz - np.einsum("nij,j->ni", T_base[keep][near, :3, :3], lever)
+        gnss = DateGnss(fixes.t, xyz, fixes.sigma)
+    if plants is not None and (plants.path / "plants.csv").exists():
+        rows = read_csv(plants.path / "plants.csv")
+        p = DatePlants(np.array([[float(r["x"]), float(r["y"])] for r in rows]).reshape(-1, 2),
+                       np.array([float(r["radius_m"]) for r in rows]), np.array([float(r["height_m"]) for r in rows]))
+    else:
+        p = DatePlants(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    return DateMap(date, t[keep], T_base[keep], p, gnss)
+
+
+def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, keyframes: StageResult,
+            sfm: StageResult, config: FarmmapConfig):
+    """The visual cross-date constraint: up to visual.max_keyframes of the date's keyframes relocalised in the
+    parent's camera map (its relocalisation index)."""
+    import cv2
+
+    from stages.reloc import Relocalizer, load_index
+    from stages.season import visual_constraint
+
+    if "reloc/reloc_index.npz" not in parent.files:
+        return None, {"ok": False, "reason": f"version {parent.name} has no relocalisation index"}
+    reloc = Relocalizer(load_index(parent.local_path("reloc/reloc_index.npz").parent), config.reloc, None)
+    names, _, T_cam = _camera_keyframes(sfm)
+    pick = np.unique(np.linspace(0, len(names) - 1, min(config.season.visual.max_keyframes, len(names))).astype(int))
+    own, prev = [], []
+    for i in pick:
+        bgr = cv2.imread(str(keyframes.path / "images" / names[i]))
+        if bgr is None:
+            continue
+        answer = reloc.localize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        if answer.ok:
+            own.append(T_cam[i, :3, 3])
+            prev.append(answer.position)
+    constraint, report = visual_constraint(np.array(own).reshape(-1, 3), np.array(prev).reshape(-1, 3), T_parent_ref,
+                                           ref_date, date, config.season.visual)
+    return constraint, {**report, "tried": int(len(pick)), "relocalised": len(own)}
+
+
+def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, ingest: StageResult,
+               keyframes: StageResult, sfm: StageResult, plants: StageResult | None) -> Merged:
+    """Merge the date into the season of the version it extends (a new season when there is none)."""
+    from stages.season import SeasonState, merge_season
+
+    parent = base_version(store, field, date)
+    if parent is not None and SEASON_JSON not in parent.files:
+        parent = None  # a version from before the seasonal merge: the season starts again with this date
+    state, previous_corr, constraints, visual = None, {}, [], {"ok": False, "reason": "first date of the season"}
+    if parent is not None:
+        season = parent.read_json(SEASON_JSON)
+        state = SeasonState.from_dict(season["state"])
+        previous_corr = {d: np.asarray(T, float) for d, T in season["corrections"].items()}
+        ref_date = state.dates[-1]
+        c, visual = _visual(parent, ref_date, previous_corr[ref_date], date, keyframes, sfm, config)
+        constraints = [c] if c is not None else []
+    result = merge_season([date_map(date, ingest, sfm, plants, config)], config.season, previous=state,
+                          constraints=constraints)
+    report = {"parent": parent.name if parent else None, "visual": visual, **result.report}
+    return Merged(result, parent, dict(result.corrections), previous_corr, report)
+
+
+def season_json(merged: Merged) -> dict[str, Any]:
+    """season.json of the version: the state the next merge starts from, and each date's correction."""
+    return {"state": merged.result.state.to_dict(),
+            "corrections": {d: np.asarray(T).tolist() for d, T in merged.corrections.items()}}
