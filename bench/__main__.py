@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-BENCHMARKS = ["foundation"]
+BENCHMARKS = ["foundation", "camera"]
 
 
 def main() -> int:
