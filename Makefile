@@ -14,7 +14,7 @@ export DAGSTER_HOME := $(CURDIR)/data/dagster
 SYSTEM_PACKAGES := libusb-1.0-0 libgomp1 libgl1 libegl1 libx11-6 libxrender1
 SYSTEM_LIBS := libusb-1.0.so.0 libgomp.so.1 libGL.so.1 libEGL.so.1 libX11.so.6 libXrender.so.1
 
-.PHONY: help setup system-deps map simulate validate test test-fast bench clean config
+.PHONY: help setup system-deps map simulate validate test test-fast bench clean config refresh ui
 
 help:  ## list the targets
 	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | sed -E 's/:.*## /\t/' | column -t -s $$'\t'
@@ -45,6 +45,12 @@ setup: system-deps $(VENV)/.installed  ## create .venv and install farmmap with 
 
 map: setup  ## build the map of DATE (FIELD=demo simulates a missing date first)
 	$(FARMMAP) map --date $(DATE) --field $(FIELD) --surveys $(SURVEYS) --store $(STORE)
+
+refresh: setup  ## run the Dagster daemon in the foreground: the READY sensor (and the nightly schedule) build, merge and publish new dates
+	FARMMAP_SURVEYS=$(SURVEYS) FARMMAP_STORE=$(STORE) $(VENV)/bin/dagster-daemon run -m workflows.definitions
+
+ui: setup  ## the Dagster UI with its daemon (dagster dev) on http://127.0.0.1:3000
+	FARMMAP_SURVEYS=$(SURVEYS) FARMMAP_STORE=$(STORE) $(VENV)/bin/dagster dev -m workflows.definitions -h 127.0.0.1 -p 3000
 
 simulate: setup  ## simulate the demo season into data/surveys
 	$(FARMMAP) simulate --field $(FIELD) --out $(SURVEYS)
