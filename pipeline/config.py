@@ -100,15 +100,23 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         data = yaml.safe_load(path.read_text())
     except FileNotFoundError:
         raise ConfigError(f"{path}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:  # a folder, no permission, not UTF-8
+        raise ConfigError(f"{path}: cannot read the config file ({exc})") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f":{mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{path}{where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+        raise ConfigError(f"{path}{where}: not valid YAML ({_yaml_reason(exc)})") from None
+    except (ValueError, RecursionError) as exc:  # PyYAML builds 2024-13-45 as a date and fails; too deep
+        raise ConfigError(f"{path}: not valid YAML ({type(exc).__name__}: {exc})") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of section names, got {type(data).__name__}")
     return data
+
+
+def _yaml_reason(exc: yaml.YAMLError) -> str:
+    return getattr(exc, "problem", None) or (str(exc).splitlines() or [type(exc).__name__])[0]
 
 
 def _merge(base: dict[str, Any], new: dict[str, Any], origin: dict[tuple[str, ...], str], source: str,
@@ -138,7 +146,13 @@ def _parse_override(item: str) -> tuple[list[str], Any]:
     if "=" not in item:
         raise ConfigError(f"--set {item!r}: expected section.key=value")
     key, raw = item.split("=", 1)
-    return key.strip().split("."), yaml.safe_load(raw)
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"--set {item}: the value is not valid YAML ({_yaml_reason(exc)})") from None
+    except (ValueError, RecursionError) as exc:  # e.g. 2024-13-45, which YAML reads as a date
+        raise ConfigError(f"--set {item}: the value is not valid YAML ({type(exc).__name__}: {exc})") from None
+    return key.strip().split("."), value
 
 
 def load_config(files: list[Path] | None = None, preset: str | None = None,
@@ -149,7 +163,11 @@ def load_config(files: list[Path] | None = None, preset: str | None = None,
     sources: list[tuple[str, dict[str, Any]]] = [(str(DEFAULT_FILE), _read_yaml(DEFAULT_FILE))]
     if preset:
         preset_file = PRESET_DIR / f"{preset}.yaml"
-        if not preset_file.exists():
+        try:
+            found = preset_file.is_file()
+        except (OSError, ValueError):  # a name too long for the file system, or with a NUL
+            found = False
+        if not found:
             known = ", ".join(sorted(p.stem for p in PRESET_DIR.glob("*.yaml")))
             raise ConfigError(f"--preset {preset}: no such preset in {PRESET_DIR} (known: {known})")
         sources.append((str(preset_file), _read_yaml(preset_file)))

@@ -105,6 +105,7 @@ def sha256_of(stream: IO[bytes]) -> tuple[str, int]:
 def check_rel_path(rel: str, version_path: str) -> None:
     """Refuse a manifest path that is absolute, empty, not normalised or leaves the folder."""
     parts = rel.split("/")
+    shown = rel if rel.isprintable() else repr(rel)  # the message stays one line: a name may hold a newline
     if (
         not rel
         or rel.startswith(("/", "\\"))
@@ -113,7 +114,7 @@ def check_rel_path(rel: str, version_path: str) -> None:
         or any(p in ("", ".", "..") for p in parts)
         or "\x00" in rel
     ):
-        raise TamperedVersion(version_path, rel, "path is absolute or leaves the version folder")
+        raise TamperedVersion(version_path, shown, "path is absolute or leaves the version folder")
     if rel == MANIFEST:
         raise TamperedVersion(version_path, rel, "manifest.json lists itself")
 
@@ -126,7 +127,7 @@ def check_manifest(raw: bytes, version_path: str, field: str, version: str) -> d
 
     try:
         manifest = json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError, UnicodeDecodeError, a 4300+ digit int; too deep
         raise bad(f"not JSON ({exc})") from exc
     if not isinstance(manifest, dict):
         raise bad("not a JSON object")

@@ -65,6 +65,8 @@ def read_gpx(path: Path, problems: Problems) -> Fixes:
             parser.ParseFile(f)
     except expat.ExpatError as exc:
         problems.add(path, f"line {exc.lineno}", f"unreadable GPX (XML): {expat.ErrorString(exc.code)}")
+    except LookupError as exc:  # <?xml encoding="..."?> names an encoding Python does not know
+        problems.add(path, "line 1", f"unreadable GPX (XML): {exc}")
     except OSError as exc:
         problems.add(path, None, f"cannot read: {exc}")
         return fixes

@@ -92,6 +92,9 @@ def load_yaml(path: Path, problems: Problems, expect: str = "a mapping of keys")
         reason = getattr(exc, "problem", None) or str(exc).splitlines()[0]
         problems.add(path, where, f"unreadable YAML: {reason}")
         return None
+    except (ValueError, RecursionError) as exc:  # a resolver's value that cannot be built (2024-13-45), or too deep
+        problems.add(path, None, f"unreadable YAML: {type(exc).__name__}: {exc}")
+        return None
     if data is None:
         problems.add(path, None, f"empty file, expected {expect}")
     return data
@@ -191,7 +194,7 @@ def _matrix_values(value: object) -> list[float] | None:
             flat.extend(v if isinstance(v, list) else [v])
         try:
             return [float(v) for v in flat]
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):  # OverflowError: an integer too large for a float
             return None
     return None
 
@@ -203,10 +206,15 @@ def _opencv_form(text: str) -> bool:
 def _read_filestorage(path: Path, problems: Problems) -> dict[str, Any] | None:
     import cv2  # only this form needs OpenCV
 
+    def unreadable(exc: Exception) -> None:
+        cause = exc.__cause__ or exc.__context__ or exc if isinstance(exc, SystemError) else exc
+        lines = str(cause).strip().splitlines() or [type(cause).__name__]
+        problems.add(path, None, f"unreadable OpenCV FileStorage YAML: {lines[-1]}")
+
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
-        problems.add(path, None, f"unreadable OpenCV FileStorage YAML: {str(exc).strip().splitlines()[-1]}")
+    except (cv2.error, SystemError) as exc:  # a parse error reaches Python as SystemError from cv2.error
+        unreadable(exc)
         return None
     try:
         out: dict[str, Any] = {}
@@ -222,6 +230,9 @@ def _read_filestorage(path: Path, problems: Problems) -> dict[str, Any] | None:
                 mat = node.mat()
                 out[key] = None if mat is None else mat.astype(np.float64).ravel().tolist()
         return out
+    except (cv2.error, SystemError) as exc:  # e.g. an !!opencv-matrix whose data does not fill rows x cols
+        unreadable(exc)
+        return None
     finally:
         fs.release()
 
@@ -253,7 +264,7 @@ def read_calibration(path: Path, problems: Problems) -> Calibration | None:
     size: list[int] = []
     for key in ("image_width", "image_height"):
         v = data[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v <= 0:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 2**31 or v != int(v):
             problems.add(path, f"key {key}", f"{key} must be a positive integer, got {v!r}")
         else:
             size.append(int(v))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import calendar
 import datetime as dt
+import re
 from dataclasses import dataclass
 from functools import reduce
 from pathlib import Path
@@ -21,6 +22,7 @@ from pipeline.survey.gnss import Fixes, valid_lat_lon
 from pipeline.survey.problems import Problems
 
 _HALF_DAY = 43200.0
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")  # not str.splitlines: \x0b, \x0c, \x1c-\x1e would shift the line numbers
 
 
 @dataclass
@@ -78,7 +80,7 @@ def read_nmea(path: Path, problems: Problems, survey_date: dt.date | None = None
     rmc_dates: list[tuple[int, float, dt.date]] = []  # (line, time of day, date) in file order
     rmc_by_time: dict[str, dt.date] = {}
     gst_sigma: dict[str, float] = {}
-    for lineno, raw in enumerate(text.splitlines(), start=1):
+    for lineno, raw in enumerate(_LINE_BREAK.split(text), start=1):
         line = raw.strip()
         if not line:
             continue
@@ -129,7 +131,11 @@ def read_nmea(path: Path, problems: Problems, survey_date: dt.date | None = None
     fallback, last_tod = survey_date, None
     for g in ggas:
         if last_tod is not None and g.tod < last_tod - _HALF_DAY and fallback is not None:
-            fallback += dt.timedelta(days=1)  # no RMC: a GGA file passing midnight
+            try:
+                fallback += dt.timedelta(days=1)  # no RMC: a GGA file passing midnight
+            except OverflowError:  # survey date 9999-12-31
+                problems.add(path, f"line {g.line}", f"time of day passes midnight after {fallback}, the last date there is")
+                return fixes
         last_tod = g.tod
         while rmc_i + 1 < len(rmc_dates) and rmc_dates[rmc_i + 1][0] < g.line:
             rmc_i += 1

@@ -8,6 +8,7 @@ raising sink so that a reader stops at the first problem with a
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -15,6 +16,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.errors import SurveyError
+
+# Line breaks inside a message (third-party errors such as rosbags' YAML errors span lines);
+# str(Problem) folds them so that every problem prints as one line.
+_BREAKS = re.compile(r"\s*[\r\n\x0b\x0c\x1c-\x1e\x85\u2028\u2029]+\s*")
+
+
+def one_line(text: str) -> str:
+    return _BREAKS.sub(" ", text)
 
 
 @dataclass(frozen=True)
@@ -27,8 +36,8 @@ class Problem:
 
     def __str__(self) -> str:
         if self.where is None:
-            return f"{self.file}: {self.message}"
-        return f"{self.file}:{self.where}: {self.message}"
+            return f"{self.file}: {one_line(self.message)}"
+        return f"{self.file}:{one_line(self.where)}: {one_line(self.message)}"
 
 
 class SurveyInvalid(SurveyError):

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -19,6 +20,8 @@ from numpy.typing import NDArray
 from pipeline.survey.problems import Problems
 
 ColumnType = Literal["float", "int", "str"]
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1
+_LINE_BREAK = re.compile(r"\r\n|\r|\n")  # the lines an editor shows; str.splitlines also breaks at \x0c, \x85, \u2028, ...
 
 
 @dataclass
@@ -66,7 +69,13 @@ def read_table(
     except (OSError, UnicodeDecodeError) as exc:
         problems.add(path, None, f"cannot read CSV: {exc}")
         return None
-    rows = list(csv.reader(text.splitlines()))
+    reader = csv.reader(_LINE_BREAK.split(text))
+    rows: list[list[str]] = []
+    try:
+        rows.extend(reader)
+    except csv.Error as exc:  # e.g. a cell over the csv module's field size limit
+        problems.add(path, f"line {reader.line_num}", f"unreadable CSV: {exc}")
+        return None
     if not rows or not [c for c in rows[0] if c.strip()]:
         problems.add(path, "line 1", f"empty file, expected header {expected}")
         return None
@@ -140,9 +149,10 @@ def _parse(raw: str, kind: ColumnType) -> object | None:
         return raw if raw else None
     if kind == "int":
         try:
-            return int(raw)
+            number = int(raw)
         except ValueError:
             return None
+        return number if _INT64_MIN <= number <= _INT64_MAX else None  # the table holds int64 columns
     try:
         value = float(raw)
     except ValueError:
