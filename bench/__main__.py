@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-BENCHMARKS = ["foundation", "camera"]
+BENCHMARKS = ["foundation", "camera", "season"]
 
 
 def main() -> int:

@@ -11,6 +11,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent / "support"))  # the builders, under any pytest import mode
 
+from demo_season import DemoSeason, build_demo_season  # noqa: E402
 from survey_builders import MakeSurvey, Variant, build_survey  # noqa: E402
 
 
@@ -46,3 +47,9 @@ def make_survey(tmp_path: Path, _templates: Callable[[Variant], Path]) -> MakeSu
 def valid_survey(make_survey: MakeSurvey) -> Path:
     """The standard survey: video, NMEA, ROS 1 bag, odometry, ground truth, queries."""
     return make_survey()
+
+
+@pytest.fixture(scope="session")
+def demo_season(tmp_path_factory: pytest.TempPathFactory) -> DemoSeason:
+    """Three simulated dates: the first built with `farmmap map`, the next two by the READY sensor's runs (slow)."""
+    return build_demo_season(tmp_path_factory.mktemp("demo-season"))

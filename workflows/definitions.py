@@ -11,7 +11,7 @@ from pathlib import Path
 
 import dagster as dg
 
-from workflows.assets import survey_assets, survey_checks
+from workflows.assets import lidar_assets, survey_assets, survey_checks
 from workflows.resources import FarmmapResource
 from workflows.sensors import build_schedule, build_sensor
 
@@ -25,8 +25,14 @@ def resource_from_env() -> FarmmapResource:
     )
 
 
-map_job = dg.define_asset_job("map_survey", selection=dg.AssetSelection.assets(*survey_assets),
-                              description="Build the map of one survey date.")
+# What a refresh builds: the date's camera map, its merge into the season and the new version. The lidar map is
+# its own job (its full-date evaluation takes many minutes and the version does not hold it yet), as with
+# `farmmap map --lidar`.
+map_job = dg.define_asset_job("map_survey", selection=dg.AssetSelection.assets(*(a for a in survey_assets
+                                                                                 if a not in lidar_assets)),
+                              description="Build the map of one survey date, merge it into the season, publish.")
+lidar_job = dg.define_asset_job("lidar_survey", selection=dg.AssetSelection.assets(*lidar_assets).upstream(),
+                                description="Build the lidar map of one survey date (trajectory, G-PC, plants, evaluation).")
 
 
 def build_definitions(resource: FarmmapResource | None = None) -> dg.Definitions:
@@ -35,7 +41,7 @@ def build_definitions(resource: FarmmapResource | None = None) -> dg.Definitions
     return dg.Definitions(
         assets=survey_assets,
         asset_checks=survey_checks,
-        jobs=[map_job],
+        jobs=[map_job, lidar_job],
         sensors=[build_sensor(map_job, root)],
         schedules=[build_schedule(map_job, root)],
         resources={"farmmap": resource},
