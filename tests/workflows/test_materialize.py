@@ -80,3 +80,25 @@ def test_cli_validate_exit_codes(valid_survey: Path):
     assert bad.returncode == 2
     lines = [line for line in bad.stdout.splitlines() if line.strip()]
     assert len(lines) == 1 and "READY" in lines[0] and str(valid_survey) in lines[0]
+
+
+def test_a_changed_setting_reruns_only_the_stages_it_affects(valid_survey: Path, tmp_path: Path):
+    key = f"{valid_survey.parent.name}/{valid_survey.name}"
+    base = _resource(valid_survey, tmp_path)
+    with dg.instance_for_test() as instance:
+        first = materialize_survey(base, key, instance, selection=FOUNDATION)
+        assert first.success, first.error
+        folder = {a: Path(first.materialized[a]["folder"]) for a in ("survey_ingested", "keyframes")}
+        stamp = {a: (f / "report.json").stat().st_mtime_ns for a, f in folder.items()}
+        # a keyframes setting: ingest is reused as it was, keyframes is rebuilt into a new keyed folder
+        changed = FarmmapResource(**{**base.model_dump(), "overrides": ["keyframes.min_parallax_px=30"]})
+        second = materialize_survey(changed, key, instance, selection=FOUNDATION)
+        assert second.success, second.error
+        assert Path(second.materialized["survey_ingested"]["folder"]) == folder["survey_ingested"]
+        assert (folder["survey_ingested"] / "report.json").stat().st_mtime_ns == stamp["survey_ingested"]
+        assert Path(second.materialized["keyframes"]["folder"]) != folder["keyframes"]
+        assert (folder["keyframes"] / "report.json").stat().st_mtime_ns == stamp["keyframes"]  # the old one stays
+        # a setting of a later stage (SfM) changes none of these
+        later = FarmmapResource(**{**base.model_dump(), "overrides": ["sfm.min_keypoints=50"]})
+        third = materialize_survey(later, key, instance, selection=FOUNDATION)
+        assert {a: Path(third.materialized[a]["folder"]) for a in folder} == folder
