@@ -115,6 +115,8 @@ def check_rel_path(rel: str, version_path: str) -> None:
         or "\x00" in rel
     ):
         raise TamperedVersion(version_path, shown, "path is absolute or leaves the version folder")
+    if not rel.isprintable():  # control characters: no file the store writes has them, and messages stay one line
+        raise TamperedVersion(version_path, shown, "path holds control characters")
     if rel == MANIFEST:
         raise TamperedVersion(version_path, rel, "manifest.json lists itself")
 

@@ -26,7 +26,9 @@ VERSION_PATH = "/maps/demo/v0003"
 FIELD, VERSION = "demo", "v0003"
 
 SHA = st.text("0123456789abcdef", min_size=64, max_size=64)
-REL = st.lists(st.text(st.characters(blacklist_categories=["Cs"], blacklist_characters="/\\\x00"), min_size=1, max_size=6),
+# names the store writes: any printable text (check_rel_path refuses control and other non-printable characters)
+REL = st.lists(st.text(st.characters(blacklist_categories=["Cs", "Cc", "Cf", "Co", "Cn", "Zl", "Zp", "Zs"],
+                                     blacklist_characters="/\\"), min_size=1, max_size=6),
                min_size=1, max_size=3).map("/".join).filter(lambda r: all(p not in (".", "..") for p in r.split("/")))
 JSON_SCALARS = st.one_of(st.none(), st.booleans(), st.integers(min_value=-(2**70), max_value=2**70), st.floats(), st.text(max_size=10))
 JSON_VALUES = st.recursive(JSON_SCALARS, lambda inner: st.one_of(st.lists(inner, max_size=4),

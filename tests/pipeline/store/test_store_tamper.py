@@ -73,6 +73,15 @@ def test_manifest_paths_leaving_the_folder_are_refused(store: MapStore, stage: S
     _refused(store, bad, "leaves the version folder")
 
 
+@pytest.mark.parametrize("bad", ["grid/a\nb.json", "x\x1b[2J"])
+def test_manifest_paths_with_control_characters_are_refused_in_one_line(store: MapStore, stage: Stage, bad: str) -> None:
+    vdir = _published(store, stage)
+    _edit_manifest(store, vdir, lambda m: m["files"].update({bad: {"sha256": "0" * 64, "bytes": 0}}))
+    with pytest.raises(TamperedVersion, match="control characters") as info:
+        load_map(store, "demo")
+    assert "\n" not in str(info.value) and repr(bad) in str(info.value)
+
+
 def test_bad_manifests_are_refused(store: MapStore, stage: Stage) -> None:
     vdir = _published(store, stage)
     _edit_manifest(store, vdir, lambda m: m.update(format="farmmap-map/2"))
