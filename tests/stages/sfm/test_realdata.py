@@ -193,7 +193,9 @@ def test_berlin_naive_baseline(tmp_path):
 def test_karma_drone_without_gnss_is_not_metric(tmp_path):
     src = real_data("gopro_karma_drone")
     times = video_keyframes(src / "karma.mp4", tmp_path / "images", step=10, limit=12)
-    config = SfmConfig(extraction_options=FAST_SIFT, sequential_overlap=5)
+    # one thread: pycolmap's multithreaded matching and mapping are not deterministic, and on this hard drone
+    # video a different order once registered only 6 of the 12 images (CI, 2 busy cores)
+    config = SfmConfig(extraction_options=FAST_SIFT, sequential_overlap=5, num_threads=1)
     t0 = time.perf_counter()
     run = run_sfm(Keyframes(tmp_path / "images", sorted(times), times), tmp_path / "work", config)
     stats, geo = run.model.stats(), run.georeg
