@@ -34,7 +34,7 @@ import matplotlib.patches  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pipeline.notebook import notebook_inputs  # noqa: E402
+from pipeline.notebook import notebook_inputs, save_figure  # noqa: E402
 from stages.grid.io import grid_from_json  # noqa: E402
 
 # inputs from FARMMAP_STORE, FARMMAP_FIELD, FARMMAP_VERSION, FARMMAP_FIGURES (pipeline/notebook.py)
@@ -49,11 +49,7 @@ if not version.has("metrics.json"):
 
 
 def saved(fig, name):
-    path = FIGURES / f"{name}.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    print("saved", path)
-    return path
+    return save_figure(fig, FIGURES, name)
 
 
 def fmt(value, scale=1.0, unit="", digits=1):

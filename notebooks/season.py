@@ -38,7 +38,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 
 from pipeline import load_map  # noqa: E402
-from pipeline.notebook import notebook_inputs  # noqa: E402
+from pipeline.notebook import notebook_inputs, save_figure  # noqa: E402
 from pipeline.store import diff_versions  # noqa: E402
 from pipeline.store.errors import StoreError  # noqa: E402
 from stages.grid.io import grid_from_json  # noqa: E402
@@ -63,11 +63,7 @@ print(f"{FIELD} {version.name}: dates {version.dates}; lineage {' <- '.join(v.na
 
 
 def saved(fig, name):
-    path = FIGURES / f"{name}.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    print("saved", path)
-    return path
+    return save_figure(fig, FIGURES, name)
 
 
 def plants_of(v):

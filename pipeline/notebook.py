@@ -25,3 +25,15 @@ def notebook_inputs(name: str) -> tuple[MapVersion, Path, str | Path, str]:
     figures = root / os.environ.get("FARMMAP_FIGURES", "data/figures") / name
     figures.mkdir(parents=True, exist_ok=True)
     return load_map(store, field, os.environ.get("FARMMAP_VERSION", "latest")), figures, store, field
+
+
+def save_figure(fig, folder: Path, name: str) -> Path:  # noqa: ANN001 - a matplotlib Figure
+    """folder/<name>.png of a matplotlib figure (closed after), printed so the notebook's output lists it."""
+    import matplotlib.pyplot as plt
+
+    path = folder / f"{name}.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    print("saved", path)
+    return path
+

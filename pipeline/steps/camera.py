@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -66,15 +68,22 @@ def sfm_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyfram
     return work.result("sfm", key)
 
 
-def _camera_poses(sfm: StageResult) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Camera centres (N, 3), camera-to-world rotations (N, 3, 3) and times (N,) from keyframes.csv, in time order."""
+def camera_keyframes(path: Path) -> tuple[list[dict[str, str]], NDArray[np.float64], NDArray[np.float64]]:
+    """A keyframes.csv (MAP_FORMAT.md, camera-to-world) in time order: its rows, times (N,) and poses (N, 4, 4)."""
     from scipy.spatial.transform import Rotation
 
-    rows = sorted(read_csv(sfm.path / "keyframes.csv"), key=lambda r: float(r["t"]))
-    p = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows])
-    q = np.array([[float(r["qx"]), float(r["qy"]), float(r["qz"]), float(r["qw"])] for r in rows])
-    t = np.array([float(r["t"]) for r in rows])
-    return p, Rotation.from_quat(q).as_matrix(), t
+    rows = sorted(read_csv(path), key=lambda r: float(r["t"]))
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    if rows:
+        T[:, :3, :3] = Rotation.from_quat([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rows]).as_matrix()
+        T[:, :3, 3] = [[float(r[k]) for k in ("x", "y", "z")] for r in rows]
+    return rows, np.array([float(r["t"]) for r in rows]), T
+
+
+def _camera_poses(sfm: StageResult) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Camera centres (N, 3), camera-to-world rotations (N, 3, 3) and times (N,) of the camera map, in time order."""
+    _, t, T = camera_keyframes(sfm.path / "keyframes.csv")
+    return T[:, :3, 3], T[:, :3, :3], t
 
 
 def grid_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult | None) -> StageResult | None:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pipeline.artefacts import StageResult, WorkArea
-from pipeline.config import field_config_path
+from pipeline.config import FarmmapConfig, field_config_path
 from pipeline.field import FieldConfig
 
 
@@ -53,3 +53,24 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 def field_of(ingest: StageResult) -> FieldConfig:
     """The field config that ingest resolved for the survey (origin filled in from GNSS where needed)."""
     return FieldConfig.model_validate_json((ingest.path / "field.json").read_text())
+
+
+def gnss_fixes(ingest: StageResult, config: FarmmapConfig):  # -> stages.trajectory.GnssEnu | None
+    """Fixes of ingest's gnss_enu.csv with per-axis sigmas (h_acc_m, else fusion.gnss_sigma_m)."""
+    import numpy as np
+
+    from stages.trajectory import GnssEnu
+    from stages.trajectory.inputs import FREE_SIGMA_M
+
+    path = ingest.path / "gnss_enu.csv"
+    if not path.exists():
+        return None
+    rows = read_csv(path)
+    if not rows:
+        return None
+    a = np.array([[float(r[k]) for k in ("t", "x", "y", "z", "h_acc_m")] for r in rows])
+    f = config.trajectory.fusion
+    h = np.where(np.isfinite(a[:, 4]) & (a[:, 4] > 0), a[:, 4], f.gnss_sigma_m)
+    up = np.isfinite(a[:, 3])
+    sigma = np.stack([h, h, np.where(up, h * f.gnss_vertical_factor, FREE_SIGMA_M)], 1)
+    return GnssEnu(a[:, 0], np.column_stack([a[:, 1:3], np.where(up, a[:, 3], 0.0)]), sigma)

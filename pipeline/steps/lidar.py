@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from pipeline.artefacts import StageResult, stage_key, write_report
 from pipeline.config import FarmmapConfig
-from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
+from pipeline.steps.common import SurveyRef, field_of, gnss_fixes, read_csv, write_csv
 from pipeline.survey import open_survey
 from pipeline.types import Rig, SensorMount, Trajectory
 
@@ -48,25 +48,6 @@ def _frame(ingest: StageResult):  # -> geodesy.LocalFrame | None
     field = field_of(ingest)
     o = field.origin
     return geodesy.LocalFrame(o.lat, o.lon, o.alt) if o is not None and field.referenced else None
-
-
-def _gnss(ingest: StageResult, config: FarmmapConfig):  # -> stages.trajectory.GnssEnu | None
-    """Fixes of ingest's gnss_enu.csv with per-axis sigmas (h_acc_m, else fusion.gnss_sigma_m)."""
-    from stages.trajectory import GnssEnu
-    from stages.trajectory.inputs import FREE_SIGMA_M
-
-    path = ingest.path / "gnss_enu.csv"
-    if not path.exists():
-        return None
-    rows = read_csv(path)
-    if not rows:
-        return None
-    a = np.array([[float(r[k]) for k in ("t", "x", "y", "z", "h_acc_m")] for r in rows])
-    f = config.trajectory.fusion
-    h = np.where(np.isfinite(a[:, 4]) & (a[:, 4] > 0), a[:, 4], f.gnss_sigma_m)
-    up = np.isfinite(a[:, 3])
-    sigma = np.stack([h, h, np.where(up, h * f.gnss_vertical_factor, FREE_SIGMA_M)], 1)
-    return GnssEnu(a[:, 0], np.column_stack([a[:, 1:3], np.where(up, a[:, 3], 0.0)]), sigma)
 
 
 def _quat_wxyz(R: F64) -> F64:
@@ -120,7 +101,7 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     if (done := work.result("trajectory", key)) is not None:
         return done
     started = time.perf_counter()
-    rig, wheel, gnss = _rig(ingest), survey.odometry(), _gnss(ingest, config)
+    rig, wheel, gnss = _rig(ingest), survey.odometry(), gnss_fixes(ingest, config)
     counts: Counter[str] = Counter()
 
     def counted(sweeps):

@@ -272,31 +272,25 @@ def _season_plants(staging: Path, merged: Any, frame: Any) -> None:
 def _season_truth_rmse(staging: Path, ref: SurveyRef, config: FarmmapConfig) -> dict[str, float]:
     """Per date of the merged version whose survey has ground truth: its keyframes' base_link RMSE (cm) after one
     similarity over all dates (stages.evaluate.season_rmse_cm), issue 5's "trajectory RMSE per date"."""
-    import csv
-
-    from scipy.spatial.transform import Rotation
-
+    from pipeline.steps.camera import camera_keyframes
     from pipeline.survey import open_survey
     from stages.evaluate import interpolate_positions, season_rmse_cm
 
     rig = json.loads((staging / "rig.json").read_text()) if (staging / "rig.json").exists() else {}
     T_cam_base = np.linalg.inv(np.asarray(rig["camera"], float)) if "camera" in rig else np.eye(4)
-    with open(staging / "keyframes.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    rows, times, T = camera_keyframes(staging / "keyframes.csv")
+    dates = np.array([r["date"] for r in rows])
     mapped, true = {}, {}
-    for date in sorted({r["date"] for r in rows}):
+    for date in sorted(set(dates)):
         path = ref.surveys_root / ref.field / date
         if not path.is_dir():
             continue
         truth = open_survey(path, config.validate_, validate=False).ground_truth()
         if truth is None or truth.trajectory is None:
             continue
-        rr = [r for r in rows if r["date"] == date]
-        T = np.tile(np.eye(4), (len(rr), 1, 1))
-        T[:, :3, :3] = Rotation.from_quat([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rr]).as_matrix()
-        T[:, :3, 3] = [[float(r[k]) for k in ("x", "y", "z")] for r in rr]
-        mapped[date] = (T @ T_cam_base)[:, :3, 3]
-        true[date] = interpolate_positions(np.array([float(r["t"]) for r in rr]), np.asarray(truth.trajectory.t),
+        on = dates == date
+        mapped[date] = (T[on] @ T_cam_base)[:, :3, 3]
+        true[date] = interpolate_positions(times[on], np.asarray(truth.trajectory.t),
                                            np.asarray(truth.trajectory.T_world_base)[:, :3, 3])
     return season_rmse_cm(mapped, true) if len(mapped) > 1 else {}
 

@@ -27,8 +27,7 @@ from numpy.typing import NDArray
 from pipeline.artefacts import StageResult
 from pipeline.config import FarmmapConfig
 from pipeline.errors import InputError
-from pipeline.steps.common import read_csv
-from pipeline.steps.lidar import _gnss as gnss_fixes
+from pipeline.steps.common import gnss_fixes, read_csv
 from pipeline.store import MapStore, MapVersion, load_map
 
 F64 = NDArray[np.float64]
@@ -65,13 +64,10 @@ def base_version(store: MapStore, field: str, date: str) -> MapVersion | None:
 
 def _camera_keyframes(sfm: StageResult) -> tuple[list[str], F64, F64]:
     """Image names, times (K,) and camera-to-world poses (K, 4, 4) of the camera map, in time order."""
-    from scipy.spatial.transform import Rotation
+    from pipeline.steps.camera import camera_keyframes
 
-    rows = sorted(read_csv(sfm.path / "keyframes.csv"), key=lambda r: float(r["t"]))
-    T = np.tile(np.eye(4), (len(rows), 1, 1))
-    T[:, :3, :3] = Rotation.from_quat([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rows]).as_matrix()
-    T[:, :3, 3] = [[float(r[k]) for k in ("x", "y", "z")] for r in rows]
-    return [r["image"] for r in rows], np.array([float(r["t"]) for r in rows]), T
+    rows, t, T = camera_keyframes(sfm.path / "keyframes.csv")
+    return [r["image"] for r in rows], t, T
 
 
 def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResult | None, config: FarmmapConfig):
