@@ -152,7 +152,9 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     if truth is None or truth.trajectory is None:
         return None
     work = ref.work()
-    key = stage_key("camera_eval", config.reloc, {"sfm": sfm.ref, "grid": grid.ref})
+    ev = config.evaluate
+    key = stage_key("camera_eval", {"reloc": config.reloc.model_dump(mode="json"), "query_frame": ev.query_frame,
+                                    "local_sigma_m": ev.local_sigma_m}, {"sfm": sfm.ref, "grid": grid.ref})
     if (done := work.result("camera_eval", key)) is not None:
         return done
     started = time.perf_counter()
@@ -162,8 +164,10 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     T_cam[:, :3, :3], T_cam[:, :3, 3] = rotations, positions
     kf_base = evaluate.base_from_camera(T_cam, T_base_cam)[:, :3, 3]
     gt_xyz = np.asarray(truth.trajectory.T_world_base)[:, :3, 3]
-    truth_to_map, report = evaluate.map_alignment(
-        kf_base, evaluate.interpolate_positions(times, np.asarray(truth.trajectory.t), gt_xyz))
+    kf_true = evaluate.interpolate_positions(times, np.asarray(truth.trajectory.t), gt_xyz)
+    global_to_map, report = evaluate.map_alignment(kf_base, kf_true)
+    local_to_map = evaluate.LocalTruthToMap(global_to_map, kf_true, kf_base, ev.local_sigma_m)
+    truth_to_map = local_to_map if ev.query_frame == "local" else global_to_map
     rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))
     index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
     reloc = Relocalizer(index.index, config.reloc, rec)
@@ -176,15 +180,20 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         answer = reloc.localize(image, survey.calibration)
         latency.append(answer.timings_ms.get("total", np.nan))
         outcomes.append(evaluate.QueryOutcome(q.file, answer.T_world_cam if answer.ok else None, np.asarray(q.T_world_base)))
-    cells = evaluate.evaluate_queries(outcomes, load_grids(grid), truth_to_map, T_base_cam)
+    grids = load_grids(grid)
+    cells = evaluate.evaluate_queries(outcomes, grids, truth_to_map, T_base_cam)
     errors = evaluate.position_errors_cm(outcomes, truth_to_map, T_base_cam)
+    errors_global = evaluate.position_errors_cm(outcomes, global_to_map, T_base_cam)
     sfm_report = sfm.report()
     metrics = {"registered_fraction": sfm_report.get("registered_fraction"),
-               "keyframe_rmse_cm": round(report["keyframe_rmse_cm"], 2), "cells": cells,
+               "keyframe_rmse_cm": round(report["keyframe_rmse_cm"], 2), "query_frame": ev.query_frame, "cells": cells,
+               "cells_global": evaluate.evaluate_queries(outcomes, grids, global_to_map, T_base_cam),
                "position_error_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors).items()},
+               "position_error_global_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors_global).items()},
                "gnss_residual_median_m": sfm_report.get("georegistration", {}).get("residual_median_m")}
-    per_query = [{"query": q.name, "ok": bool(np.isfinite(e)), "error_cm": round(float(e), 2) if np.isfinite(e) else None}
-                 for q, e in zip(outcomes, errors)]
+    per_query = [{"query": q.name, "ok": bool(np.isfinite(e)), "error_cm": round(float(e), 2) if np.isfinite(e) else None,
+                  "error_global_cm": round(float(g), 2) if np.isfinite(g) else None}
+                 for q, e, g in zip(outcomes, errors, errors_global)]
     with work.writing("camera_eval", key, config.reloc) as out:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
         write_report(out, {**metrics, "alignment": report, "reloc_index": index.report, "queries": per_query,

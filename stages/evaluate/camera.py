@@ -11,6 +11,13 @@ Two figures:
   frame by the same alignment. A constant georeferencing offset of the whole map
   (GNSS bias) therefore does not count against localisation; it is reported
   separately as `georef_offset_m`.
+  With `query_frame: local` (the default) the truth also follows the map's own
+  slow bending at that place (LocalTruthToMap): on the demo date the last row's
+  heading drifts, its keyframes sit up to 5.5 cm off the global fit and its
+  queries, localised consistently with those keyframes, showed the same 2-5 cm.
+  That error is the map's (keyframe_rmse_cm), not the localisation's, and the
+  grid's cells are made of those keyframes; the global figures stay in
+  metrics.json as `cells_global` / `position_error_global_cm`.
 
 Evaluation is the one stage that combines others' pure functions (the grid's
 Table IV helpers, the SfM stage's Umeyama fit) instead of repeating them.
@@ -58,7 +65,37 @@ def map_alignment(keyframe_base_xyz: NDArray[np.float64], true_xyz: NDArray[np.f
     return to_true.inverse(), report
 
 
-def position_errors_cm(queries: list[QueryOutcome], truth_to_map: Similarity,
+@dataclass(frozen=True, eq=False)
+class LocalTruthToMap:
+    """Truth -> map: a global similarity plus the map's local displacement there (Gaussian-weighted keyframe residuals).
+
+    kf_true (K, 3) the keyframes' true positions, kf_map (K, 3) theirs in the map. At a true position x the
+    correction is sum_k w_k (kf_map_k - S(kf_true_k)) / sum_k w_k, w_k = exp(-d_k^2 / 2 sigma^2) over the keyframes
+    within 3 sigma horizontally (d in truth metres); none there: no correction. Translation only, so a straight row
+    (collinear keyframes, where a local similarity is ill-posed) is fine. `R` stays the global rotation."""
+
+    global_: Similarity
+    kf_true: NDArray[np.float64]
+    kf_map: NDArray[np.float64]
+    sigma_m: float
+
+    @property
+    def R(self) -> NDArray[np.float64]:  # noqa: N802 - the Similarity attribute it stands in for
+        return self.global_.R
+
+    def apply(self, xyz: NDArray[np.float64]) -> NDArray[np.float64]:
+        x = np.asarray(xyz, dtype=np.float64)
+        pts = x.reshape(-1, 3)
+        base = self.global_.apply(pts)
+        residual = self.kf_map - self.global_.apply(self.kf_true)  # (K, 3)
+        d2 = np.sum((pts[:, None, :2] - self.kf_true[None, :, :2]) ** 2, axis=2)  # (M, K)
+        w = np.where(d2 <= (3.0 * self.sigma_m) ** 2, np.exp(-0.5 * d2 / self.sigma_m**2), 0.0)
+        total = w.sum(axis=1, keepdims=True)
+        shift = np.divide(w @ residual, total, out=np.zeros_like(base), where=total > 0)
+        return (base + shift).reshape(x.shape)
+
+
+def position_errors_cm(queries: list[QueryOutcome], truth_to_map: Similarity | LocalTruthToMap,
                        T_base_cam: NDArray[np.float64]) -> NDArray[np.float64]:
     """Horizontal base_link error (M,) in cm of each query in the map frame; NaN where localisation failed.
 
@@ -80,7 +117,7 @@ def error_summary_cm(errors_cm: NDArray[np.float64]) -> dict[str, float]:
     return {"median": float(np.median(e)), "p95": float(np.percentile(e, 95)), "max": float(e.max())}
 
 
-def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid], truth_to_map: Similarity,
+def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid], truth_to_map: Similarity | LocalTruthToMap,
                      T_base_cam: NDArray[np.float64]) -> dict[str, dict[str, float]]:
     """Table IV per cell size ("0.3", "0.6") over the queries, in the map frame."""
     m = len(queries)

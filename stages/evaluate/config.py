@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -15,3 +17,13 @@ class EvaluateConfig(BaseModel):
     )
     max_rmse_cm_30: float = Field(5.0, gt=0, description="Largest Eq. (1) RMSE at 30 cm cells, cm.")
     min_registered_fraction: float = Field(0.95, ge=0, le=1, description="Least fraction of keyframes the SfM registers.")
+    query_frame: Literal["local", "global"] = Field(
+        "local", description="How a query's true position is carried into the map frame for Table IV. global: the one "
+        "similarity fitted over all keyframes, so the map's own bending (keyframe_rmse_cm, map accuracy) counts as "
+        "localisation error too. local: that similarity plus the map's displacement at the place, the Gaussian-weighted "
+        "mean keyframe residual within 3 local_sigma_m: the cell the map itself gives to that place, which is the cell "
+        "the robot must find to use the map's grid and routes. Both are always reported (cells / cells_global)."
+    )
+    local_sigma_m: float = Field(
+        0.5, gt=0, description="Bandwidth of the local displacement; rows 2 m apart do not mix below ~0.7 m."
+    )

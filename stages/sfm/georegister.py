@@ -180,8 +180,7 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
         if lever_arm_cam is not None:  # GNSS = camera centre + R_enu_cam @ lever arm
             goal = target - np.einsum("ij,kjl,l->ki", transform.R, rots[idx], np.asarray(lever_arm_cam, float))
         if use_level:
-            right, down = rots[idx][inl, :, 0].mean(axis=0), rots[idx][inl, :, 1].mean(axis=0)
-            levelled = level_about_axis(transform.R, axis, right, down)
+            levelled = level_about_axis(transform.R, axis, rots[idx][inl, :, 0], rots[idx][inl, :, 1])
             if levelled is None:
                 result.warnings.append("level prior not applicable (worst axis near vertical); rotation from GNSS only")
                 use_level = False

@@ -12,7 +12,8 @@
   small rotation applied to the centred target points q_i. A straight row puts the
   centres on a line and leaves the rotation about that line undetermined.
 - `level_about_axis`: resolve that rotation with the ground-robot prior that the
-  cameras' x axes (image right) are horizontal and their y axes point down.
+  cameras' x axes (image right) are horizontal (each camera's, least squares) and
+  their y axes point down.
 """
 
 from __future__ import annotations
@@ -163,27 +164,44 @@ def rotation_std(dst_points: NDArray[np.float64], sigma: NDArray[np.float64]) ->
 
 def level_about_axis(R: NDArray[np.float64], axis: NDArray[np.float64], right_src: NDArray[np.float64],
                      down_src: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Rotate R (src -> dst, dst z up) about the dst `axis` so that R @ right_src is horizontal and R @ down_src points down.
+    """Rotate R (src -> dst, dst z up) about the dst `axis` so that the cameras' R @ right_src are horizontal (least
+    squares) and their mean R @ down_src points down.
 
-    right_src / down_src (3,) are the mean camera x (image right) and y (image
-    down) axes in the source frame. Returns the corrected rotation, or None when
-    the axis is nearly vertical (rotating about it cannot level anything).
+    right_src / down_src: (3,) or (N, 3), each camera's x (image right) and y (image down) axis in the source frame.
+    Each camera is levelled, not their mean: on a serpentine survey the rows are driven both ways, their right axes
+    cancel, and the mean left is the turns' (a two-row survey came out tilted 26 deg that way). Returns the
+    corrected rotation, or None when the axis is nearly vertical (rotating about it cannot level anything).
     """
     a = axis / np.linalg.norm(axis)
-    v = R @ (right_src / np.linalg.norm(right_src))
-    d = R @ (down_src / np.linalg.norm(down_src))
-    # z of Rot(a, th) v = A cos th + B sin th + C (Rodrigues)
-    A, B, C = v[2] - a[2] * (a @ v), np.cross(a, v)[2], a[2] * (a @ v)
-    amp = float(np.hypot(A, B))
-    if abs(a[2]) > 0.9 or amp < 1e-9:
+    right = np.asarray(right_src, dtype=np.float64).reshape(-1, 3)
+    V = (right / np.linalg.norm(right, axis=1, keepdims=True)) @ R.T  # (N, 3) in dst
+    d = R @ np.asarray(down_src, dtype=np.float64).reshape(-1, 3).mean(axis=0)
+    # z of Rot(a, th) v = A cos th + B sin th + C (Rodrigues), per camera; cost = sum of squares = u^T G u
+    along = V @ a
+    M = np.column_stack([V[:, 2] - a[2] * along, np.cross(a, V)[:, 2], a[2] * along])  # (N, 3)
+    if abs(a[2]) > 0.9 or float(np.hypot(M[:, 0], M[:, 1]).max()) < 1e-9:
         return None
-    phi, delta = np.arctan2(B, A), np.arccos(np.clip(-C / amp, -1.0, 1.0))
+    G = M.T @ M
+    theta = np.linspace(-np.pi, np.pi, 7201)[:-1]  # 0.05 deg steps, then a parabola through the best three
+    u = np.stack([np.cos(theta), np.sin(theta), np.ones_like(theta)])
+    cost = np.einsum("in,ij,jn->n", u, G, u)
     best: tuple[bool, float, NDArray[np.float64]] | None = None
-    for theta in (phi + delta, phi - delta):
-        theta = (theta + np.pi) % (2 * np.pi) - np.pi
-        Q = pycolmap.Rotation3d(a * theta).matrix()
-        key = (bool((Q @ d)[2] < 0), -abs(theta), Q)
+    n = len(theta)
+    for k in np.flatnonzero((cost <= np.roll(cost, 1)) & (cost < np.roll(cost, -1))):  # local minima (two, th and th + pi)
+        c0, c1, c2 = cost[k - 1], cost[k], cost[(k + 1) % n]
+        den = c0 - 2 * c1 + c2
+        th = theta[k] + (0.5 * (c0 - c2) / den if den > 0 else 0.0) * (theta[1] - theta[0])
+        for _ in range(4):  # Newton on cost(th) = u^T G u: exact to rounding
+            u0 = np.array([np.cos(th), np.sin(th), 1.0])
+            u1, u2 = np.array([-np.sin(th), np.cos(th), 0.0]), np.array([-np.cos(th), -np.sin(th), 0.0])
+            curv = u2 @ G @ u0 + u1 @ G @ u1
+            if curv <= 0:
+                break
+            th -= (u1 @ G @ u0) / curv
+        Q = pycolmap.Rotation3d(a * th).matrix()
+        key = (bool((Q @ d)[2] < 0), -float(c1), Q)
         if best is None or key[:2] > best[:2]:
             best = key
-    assert best is not None
+    if best is None:
+        return None
     return best[2] @ R

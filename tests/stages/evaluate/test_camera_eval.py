@@ -111,3 +111,31 @@ def test_season_rmse_shows_a_date_left_off_by_its_gnss_bias():
     rmse = season_rmse_cm(apart, truth)
     assert rmse["a"] > 50 and rmse["b"] > 50
     assert season_rmse_cm({}, truth) == {}
+
+
+def test_local_frame_follows_the_maps_bend_and_global_frame_does_not(lanes):
+    """The map's third lane is bent (its y drifts 0 -> 6 cm along 10 m, as the demo date's last row does). Queries
+    localised consistently with that map are exact in the map's own (local) frame, and 2-6 cm off in the global one."""
+    from stages.evaluate import LocalTruthToMap
+
+    T_base, T_cam, _ = lanes
+    truth = T_base[:, :3, 3]
+    bend = np.where(truth[:, 1] > 3.0, 0.006 * truth[:, 0], 0.0)  # (K,) metres
+    bent_base = T_base.copy()
+    bent_base[:, 1, 3] += bend
+    bent_cam = bent_base @ T_BASE_CAM
+    mesh = build_mesh_map(bent_cam[:, :3, 3], bent_cam[:, :3, :3], np.arange(len(bent_cam), dtype=float),
+                          GridConfig(), [0.3, 0.6], bent_base[:, :3, 3])
+    grids = {g.key: g for g in mesh.grids.values()}
+    global_to_map, report = map_alignment(bent_base[:, :3, 3], truth)
+    assert report["keyframe_rmse_cm"] > 1.0
+    local_to_map = LocalTruthToMap(global_to_map, truth, bent_base[:, :3, 3], sigma_m=0.5)
+    third = [i for i in range(len(truth)) if truth[i, 1] > 3.0 and truth[i, 0] > 4.0][::3]  # where the bend is large
+    queries = [QueryOutcome(f"q{i}", bent_cam[i], T_base[i]) for i in third]
+    local = position_errors_cm(queries, local_to_map, T_BASE_CAM)
+    far = position_errors_cm(queries, global_to_map, T_BASE_CAM)
+    assert np.max(local) < 0.3  # the Gaussian mean of a linear bend: a few mm at most
+    assert np.median(far) > 2.0
+    assert evaluate_queries(queries, grids, local_to_map, T_BASE_CAM)["0.3"]["success_rate"] == 1.0
+    # no keyframe within 3 sigma: no correction, the global fit alone
+    assert np.allclose(local_to_map.apply(np.array([50.0, 50.0, 0.0])), global_to_map.apply(np.array([50.0, 50.0, 0.0])))

@@ -107,3 +107,22 @@ def test_refit_given_rotation():
     np.testing.assert_allclose(fit.t, T.t, atol=1e-9)
     S = fit.to_pycolmap()
     np.testing.assert_allclose(S.matrix()[:, :3], T.scale * T.R, atol=1e-9)
+
+
+def test_level_prior_levels_rows_driven_both_ways():
+    """Two rows driven east then west (plus a few turn cameras): their right axes cancel in the mean, which left a
+    two-row survey tilted 26 deg; each camera is levelled instead."""
+    cams = []
+    for heading in [np.array([1.0, 0, 0])] * 20 + [np.array([-1.0, 0, 0])] * 20 + [np.array([0.0, 1.0, 0])] * 3:
+        right = np.cross(heading, [0, 0, 1.0])
+        down = np.cross(heading, right)  # completes x right, y down, z forward
+        pitch = pycolmap.Rotation3d(right * np.radians(-27)).matrix()  # looking 27 deg down at the ground
+        cams.append(pitch @ np.column_stack([right, down, heading]))
+    R_wc = np.array(cams)  # (N, 3, 3) camera -> model; the model frame is ENU itself, so the right fit is I
+    axis = np.array([1.0, 0.0, 0.0])  # rows along x: GNSS leaves the roll about x free
+    R_bad = pycolmap.Rotation3d(axis * np.radians(26)).matrix()  # the fit: rolled 26 deg about the rows
+    right_src, down_src = R_wc[:, :, 0], R_wc[:, :, 1]
+    assert abs(right_src.mean(axis=0)[1]) < 1e-9  # the mean right axis has no across-row part left to level with
+    fixed = level_about_axis(R_bad, axis, right_src, down_src)
+    assert fixed is not None
+    np.testing.assert_allclose(fixed, np.eye(3), atol=1e-9)
