@@ -184,6 +184,35 @@ class FusionConfig(BaseModel):
         0.001, gt=0,
         description="Rotation sigma of a camera-map increment between consecutive keyframes (measured: 0.2-0.7 mrad).",
     )
+    camera_anchor: bool = Field(
+        True,
+        description="With a camera map, its keyframe base_link poses anchor the graph as pose priors and GNSS is left "
+                    "out: the camera map is already georegistered by ONE robust Sim3 over all fixes, which a slowly "
+                    "varying GNSS bias cannot bend, while per-fix GNSS priors on the lidar graph can (full demo date, "
+                    "between-factors + per-fix priors: 21.5 cm RMSE, the camera map itself 1.9 cm). The lidar map then "
+                    "shares the camera map's frame. False: camera increments as between-factors and GNSS priors.",
+    )
+    camera_scale_from_lidar: bool = Field(
+        True,
+        description="camera_anchor: rescale the camera map about its centre by the lidar odometry's travel over the "
+                    "same key intervals (sum over the trusted, not inflated, lidar factors): the camera map's metric "
+                    "scale is the wheel odometry's, 1-2 % off (demo date: 1.28 % short, 7 cm at the row ends), "
+                    "lidar ranges are metric.",
+    )
+    camera_scale_min_factors: int = Field(
+        50, ge=1, description="camera_scale_from_lidar: fewer trusted lidar factors than this leave the scale alone."
+    )
+    camera_scale_max_change: float = Field(
+        0.05, gt=0, description="camera_scale_from_lidar: a lidar scale further than this from 1 is not applied "
+                                "(reported, with a warning): it means the lidar odometry is wrong, not the camera map.",
+    )
+    camera_prior_sigma_m: float = Field(
+        0.02, gt=0, description="camera_anchor: translation sigma of a keyframe pose prior (the camera map's keyframe "
+                                "RMSE on the demo date: 1.9 cm).",
+    )
+    camera_prior_sigma_rad: float = Field(
+        0.005, gt=0, description="camera_anchor: rotation sigma of a keyframe pose prior.",
+    )
     camera_max_gap_s: float = Field(
         2.0, gt=0,
         description="Consecutive keyframes farther apart in time than this get no camera factor (a gap in the map).",

@@ -9,9 +9,12 @@ graph can be written as g2o); gtsam's Pose3 tangent is [rotation, translation]:
   disagreed with a reference, then moved to base_link with Pose3.AdjointMap;
 - wheel odometry: BetweenFactorPose3 of the planar increment lifted to 3-D,
   z/roll/pitch loosely constrained, sigma growing with distance;
-- camera map (optional): BetweenFactorPose3 of the base_link increment between
-  consecutive keyframes (camera.py: relative motion only, so the camera map's
-  georegistration error stays out), sigma growing with distance (its scale);
+- camera map (optional): with `camera_anchor` (default) a PriorFactorPose3 on
+  each keyframe key at the camera map's base_link pose, and no GNSS factors: the
+  camera map is georegistered by one Sim3 over every fix, so the lidar graph
+  only fills in between keyframes and shares its frame. Otherwise a
+  BetweenFactorPose3 of the base_link increment between consecutive keyframes
+  (relative motion only), sigma growing with distance (its scale), beside GNSS;
 - GNSS: GPSFactor (GPSFactorArm with the antenna lever arm from rig.yaml) on
   the nearest key, the fix moved by the initial guess's motion over the gap;
 - level: AttitudeFactorPose3 on every key (body up = ENU up, level_sigma_rad), the
@@ -141,6 +144,32 @@ def _camera_factors(camera: Trajectory, t_keys: F64, f: FusionConfig) -> list[tu
     return out
 
 
+def _lidar_scale(lidar_f: list, init: F64) -> tuple[float | None, int]:
+    """Travel of the trusted lidar increments over that of init (M, 4, 4) on the same key intervals, and how many."""
+    num = den = 0.0
+    n = 0
+    for i, T, _, inflated in lidar_f:
+        d_init = float(np.linalg.norm((se3.inv(init[i]) @ init[i + 1])[:3, 3]))
+        if inflated or d_init < 0.005:  # standing still says nothing about scale
+            continue
+        num, den, n = num + float(np.linalg.norm(T[:3, 3])), den + d_init, n + 1
+    return (num / den if den > 0 else None), n
+
+
+def _scaled(T: F64, centre: F64, scale: float) -> F64:
+    """Pose T (4, 4) with its position scaled about centre (3,)."""
+    out = T.copy()
+    out[:3, 3] = centre + scale * (T[:3, 3] - centre)
+    return out
+
+
+def _camera_anchors(camera: Trajectory, t_keys: F64) -> list[tuple[int, F64]]:
+    """(key, base_link pose (4, 4)) of each camera keyframe that is a key (camera.keys_with_keyframes)."""
+    k = key_indices(t_keys, camera.t)
+    T = np.asarray(camera.T_world_base)
+    return [(int(i), T[j]) for j, i in enumerate(k) if i >= 0]
+
+
 def _initial(t_keys: F64, lidar_f: list, wheel_f: list, camera_f: list, gnss: GnssEnu | None,
              lever: F64) -> tuple[F64, dict[str, Any]]:
     """Initial poses (M, 4, 4): the chain of increments (camera map, else lidar where trusted, else wheel), aligned
@@ -195,11 +224,32 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
                if lidar is not None and T_base_lidar is not None else [])
     wheel_f = _wheel_factors(wheel, t_keys, f) if wheel is not None else []
     camera_f = _camera_factors(camera, t_keys, f) if camera is not None and len(camera) >= 2 else []
-    gnss = gnss if gnss is not None and len(gnss) else None
+    anchor = _camera_anchors(camera, t_keys) if camera_f and f.camera_anchor else []
+    gnss = None if anchor else gnss if gnss is not None and len(gnss) else None
     init, init_info = _initial(t_keys, lidar_f, wheel_f, camera_f, gnss, lever)
+    if anchor:  # start from the camera map itself, interpolated between its keyframes (held outside them)
+        assert camera is not None
+        init = se3.interpolate(np.asarray(camera.t), np.asarray(camera.T_world_base), np.clip(t_keys, camera.t[0], camera.t[-1]))
+        init_info = {"aligned_to_gnss": False, "anchored_to_camera_map": True, "camera_anchors": len(anchor)}
+        camera_f = []  # the priors hold what the increments would
+        if f.camera_scale_from_lidar and lidar_f:
+            scale, n_scale = _lidar_scale(lidar_f, init)
+            init_info.update(camera_scale_factors=n_scale)
+            if scale is not None and n_scale >= f.camera_scale_min_factors:
+                init_info["camera_scale_from_lidar"] = scale
+                if abs(scale - 1.0) <= f.camera_scale_max_change:
+                    centre = np.mean([T[:3, 3] for _, T in anchor], axis=0)
+                    anchor = [(k, _scaled(T, centre, scale)) for k, T in anchor]
+                    init = np.stack([_scaled(T, centre, scale) for T in init])
+                else:
+                    init_info["warning"] = (f"lidar odometry would scale the camera map by {scale:.3f}: beyond "
+                                            f"camera_scale_max_change, left unscaled")
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     for i, T in enumerate(init):
         values.insert(i, gtsam.Pose3(T))
+    anchor_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([f.camera_prior_sigma_rad] * 3 + [f.camera_prior_sigma_m] * 3))
+    for k, T in anchor:
+        graph.add(gtsam.PriorFactorPose3(k, gtsam.Pose3(T), anchor_noise))
     for i, T, cov, _ in lidar_f:
         noise = _noise(cov, f.odometry_kernel, f.odometry_kernel_k)
         graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(T), noise))
@@ -210,7 +260,8 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
     rp = f.prior_roll_pitch_sigma_rad
     # With GNSS the fixes place the graph in ENU and the prior only levels it; without, it anchors the odometry frame.
     prior = [rp, rp, np.pi] + [1e3] * 3 if gnss is not None else [rp, rp, f.prior_yaw_sigma_rad] + [f.prior_sigma_m] * 3
-    graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(init[0]), gtsam.noiseModel.Diagonal.Sigmas(np.array(prior))))
+    if not anchor:
+        graph.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(init[0]), gtsam.noiseModel.Diagonal.Sigmas(np.array(prior))))
     if f.level_sigma_rad > 0:  # the platform stands on near-level ground: its up axis is ENU up
         up, level = gtsam.Unit3(np.array([0.0, 0.0, 1.0])), gtsam.noiseModel.Isotropic.Sigma(2, f.level_sigma_rad)
         for i in range(len(t_keys)):

@@ -63,6 +63,7 @@ def test_camera_map_fixes_the_shape_and_its_tilt_and_offset_stay_out() -> None:
     camera = camera_base_trajectory(t_kf, wrong @ path.T_world_base(t_kf) @ T_BASE_CAM, T_BASE_CAM)
     keys = wheel.t[::2]
     cfg = TrajectoryConfig()
+    cfg.fusion.camera_anchor = False  # increments only: the camera map's tilt, turn and offset must stay out
     rmse = {}
     for name, cam in (("wheel", None), ("camera", camera)):
         k = keys if cam is None else keys_with_keyframes(keys, cam.t)
@@ -79,3 +80,72 @@ def test_camera_map_fixes_the_shape_and_its_tilt_and_offset_stay_out() -> None:
           f"+ camera map {rmse['camera'] * 100:.2f} cm")
     assert rmse["wheel"] > 0.1
     assert rmse["camera"] < 0.01
+
+
+def test_camera_anchor_keeps_the_maps_shape_where_a_slow_gnss_bias_bends_the_increments() -> None:
+    """Standard GNSS: a bias of 1.5 m drifting over minutes (the simulator's 'standard' noise). Per-fix priors
+    bend a trajectory held only by the camera map's increments; anchored on the camera map's keyframe poses (one
+    Sim3 over all fixes placed it, 2 m off here) the lidar trajectory keeps the camera map's shape and frame."""
+    path = survey_path()
+    wheel, _ = wheel_odometry(path, scale_sigma=0.0, yaw_sigma_per_m=0.02)
+    t_g = np.arange(0.0, path.duration, 0.2)
+    bias = 1.5 * np.column_stack([np.sin(2 * np.pi * t_g / 120.0), np.cos(2 * np.pi * t_g / 150.0), 0.0 * t_g])
+    gnss = GnssEnu(t_g, path.T_world_base(t_g)[:, :3, 3] + bias, np.tile([1.5, 1.5, 3.0], (len(t_g), 1)))
+    t_kf = np.arange(0.0, path.duration, 0.5)
+    offset = np.eye(4)
+    offset[:3, 3] = [2.0, -1.0, 0.0]
+    camera = camera_base_trajectory(t_kf, offset @ path.T_world_base(t_kf) @ T_BASE_CAM, T_BASE_CAM)
+    keys = keys_with_keyframes(wheel.t[::2], camera.t)
+    rmse, fused = {}, {}
+    for anchor in (False, True):
+        cfg = TrajectoryConfig()
+        cfg.fusion.camera_anchor = anchor
+        fused[anchor] = fuse_trajectory(keys, cfg, wheel=wheel, gnss=gnss, camera=camera)
+        truth = path.T_world_base(fused[anchor].t)
+        est = fused[anchor].T_world_base[:, :3, 3]
+        A, _ = align_2d(truth[:, :3, 3], est, np.full(len(keys), 0.01), iterations=1)
+        rmse[anchor] = float(np.sqrt(np.mean(np.sum((est - se3.transform(A, truth[:, :3, 3])) ** 2, axis=1))))
+    print(f"\nshape RMSE after a rigid fit, slow GNSS bias: increments + GNSS {rmse[False] * 100:.1f} cm, "
+          f"anchored {rmse[True] * 100:.2f} cm")
+    assert rmse[True] < 0.01
+    assert rmse[False] > 3 * rmse[True]
+    on_kf = key_indices(fused[True].t, camera.t)
+    frame_gap = fused[True].T_world_base[on_kf[on_kf >= 0], :3, 3] - camera.T_world_base[on_kf >= 0, :3, 3]
+    assert np.abs(frame_gap).max() < 0.01  # the camera map's frame, its 2 m georegistration offset included
+    assert fused[True].report["anchored_to_camera_map"] and "n_gnss" not in fused[True].report
+
+
+def test_camera_anchor_takes_its_scale_from_the_lidar() -> None:
+    """A camera map 1.3 % short (its scale is the wheels'), exact lidar odometry (ranges are metric): anchored and
+    rescaled by the lidar's travel, the trajectory's shape is right without a scale in the fit."""
+    from stages.trajectory.odometry import OdometryResult
+
+    path = survey_path()
+    wheel, _ = wheel_odometry(path, scale_sigma=0.0, yaw_sigma_per_m=0.02)
+    T_base_lidar = np.eye(4)
+    T_base_lidar[:3, 3] = [0.1, 0.0, 1.45]
+    t_l = np.arange(0.0, path.duration, 0.1)
+    m = len(t_l)
+    lidar = OdometryResult(t_l, se3.inv(path.T_world_base(t_l[:1]))[0] @ path.T_world_base(t_l) @ T_base_lidar,
+                           np.zeros(m, bool), np.ones((m, 3)), np.tile(np.eye(3), (m, 1, 1)), np.ones((m, 3)),
+                           np.tile(np.eye(3), (m, 1, 1)), np.full(m, 1000), np.full(m, 500))
+    t_kf = np.arange(0.0, path.duration, 0.5)
+    T_kf = path.T_world_base(t_kf)
+    centre = T_kf[:, :3, 3].mean(axis=0)
+    T_kf[:, :3, 3] = centre + 0.987 * (T_kf[:, :3, 3] - centre)
+    camera = camera_base_trajectory(t_kf, T_kf @ T_BASE_CAM, T_BASE_CAM)
+    keys = keys_with_keyframes(t_l, camera.t)
+    rmse, scale = {}, {}
+    for on in (False, True):
+        cfg = TrajectoryConfig()
+        cfg.fusion.camera_scale_from_lidar = on
+        fused = fuse_trajectory(keys, cfg, lidar=lidar, T_base_lidar=T_base_lidar, wheel=wheel, camera=camera)
+        truth = path.T_world_base(fused.t)[:, :3, 3]
+        est = fused.T_world_base[:, :3, 3]
+        A, _ = align_2d(truth, est, np.full(len(keys), 0.01), iterations=1)
+        rmse[on] = float(np.sqrt(np.mean(np.sum((est - se3.transform(A, truth)) ** 2, axis=1))))
+        scale[on] = fused.report.get("camera_scale_from_lidar")
+    print(f"\nrigid-fit RMSE: camera scale {rmse[False] * 100:.2f} cm, lidar scale {rmse[True] * 100:.2f} cm")
+    assert scale[True] == pytest.approx(1 / 0.987, abs=2e-4) and scale[False] is None
+    assert rmse[False] > 0.03
+    assert rmse[True] < 0.005
