@@ -1,4 +1,5 @@
-"""farmmap's shared layer. Robots load a map with `pipeline.load_map(store, field, version="latest")`."""
+"""farmmap's shared layer. Robots load a map with `pipeline.load_map(store, field, version="latest")` and localise a
+point cloud in it with `pipeline.localize_cloud(store, field, cloud, version="latest", guess=None)`."""
 
 from __future__ import annotations
 
@@ -14,4 +15,8 @@ def __getattr__(name: str) -> Any:
         from pipeline import store
 
         return getattr(store, name)
+    if name == "localize_cloud":  # pipeline.localize_cloud(store, field, cloud, version="latest", guess=None)
+        from pipeline.localize import localize_cloud
+
+        return localize_cloud
     raise AttributeError(f"module 'pipeline' has no attribute {name!r}")

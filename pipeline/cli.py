@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import os
 import sys
 import time
@@ -113,7 +114,7 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
          work: Annotated[Path, typer.Option(help="Stage results root.")] = Path("data/work"),
          field_config: Annotated[Optional[Path], typer.Option(help="Field config for a field without one in configs/fields/.")] = None,
          strict: Annotated[bool, typer.Option(help="Exit 3 when a blocking accuracy check fails.")] = False,
-         lidar: Annotated[bool, typer.Option(help="Also build the lidar map (trajectory, G-PC, plants, evaluation).")] = False,
+         lidar: Annotated[bool, typer.Option(help="Also build the lidar map (trajectory, G-PC, plants, evaluation), before publishing, so that the version holds it.")] = False,
          config: ConfigFiles = None, preset: Preset = None, set_: Overrides = None) -> None:
     """Build the map of one survey date through the Dagster DAG, in-process.
 
@@ -126,7 +127,7 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
 
     from workflows.partitions import partition_key
     from workflows.resources import FarmmapResource
-    from workflows.assets import lidar_assets, survey_assets
+    from workflows.assets import lidar_assets, survey_assets, survey_checks
     from workflows.run import materialize_survey
 
     dt.date.fromisoformat(date)
@@ -147,30 +148,44 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
                                config_files=[str(c) for c in config or []], preset=preset, overrides=list(set_ or []),
                                field_config=str(field_config) if field_config else None)
     key = partition_key(field, date)
+    # map_version takes the lidar map that is already built (the refresh job is camera-only, so the lidar assets are
+    # not its inputs and one run would not order them): with --lidar, a first run builds the lidar map (and the
+    # camera map it fuses), then the second run, the same as without --lidar, checks and publishes it. The camera
+    # stages the first run built are reused by key in the second.
+    phases = [("lidar map", lidar_assets)] if lidar else []
+    phases.append(("map", [a for a in survey_assets if a not in lidar_assets]))
+    materialized: dict[str, dict[str, str]] = {}
+    checks: dict[str, tuple[bool, dict[str, str]]] = {}
+    run_ids: list[str] = []
     with dg.DagsterInstance.get() as instance, _progress() as progress:
-        chosen = [a for a in survey_assets if lidar or a not in lidar_assets]
-        selection = [a.key.to_user_string() for a in chosen]
-        task = progress.add_task(f"map {key}", total=len(chosen))
+        for label, assets in phases:
+            selection = [a.key.to_user_string() for a in assets]
+            keys = dg.AssetSelection.assets(*selection).upstream().resolve(survey_assets)
+            total = len(keys) + sum(k.asset_key in keys for c in survey_checks for k in c.check_keys)  # steps
+            task = progress.add_task(f"{label} {key}", total=total)
 
-        def on_step(step: str, status: str) -> None:
-            progress.update(task, description=f"map {key}: {step} {status}", advance=1 if status == "done" else 0)
+            def on_step(step: str, status: str, task=task, label=label) -> None:
+                progress.update(task, description=f"{label} {key}: {step} {status}", advance=1 if status == "done" else 0)
 
-        outcome = materialize_survey(resource, key, instance, on_step=on_step, selection=selection)
-    if outcome.error is not None:
-        err_console.print(f"[red]error[/red] {outcome.error}")
-        raise typer.Exit(2)
-    table = Table(title=f"built {key} in {time.perf_counter() - started:.1f} s (run {outcome.run_id[:8]})")
+            outcome = materialize_survey(resource, key, instance, on_step=on_step, selection=selection)
+            run_ids.append(outcome.run_id[:8])
+            materialized.update(outcome.materialized)
+            checks.update(outcome.checks)
+            if outcome.error is not None:  # a failed lidar stage stops before publishing: --lidar asks for it
+                err_console.print(f"[red]error[/red] {outcome.error}")
+                raise typer.Exit(2)
+    table = Table(title=f"built {key} in {time.perf_counter() - started:.1f} s (run {', '.join(run_ids)})")
     table.add_column("asset")
     table.add_column("what")
-    for asset, meta in outcome.materialized.items():
+    for asset, meta in materialized.items():
         shown = {k: v for k, v in meta.items() if k not in ("path", "folder") and not k.startswith("fingerprint")}
         what = ", ".join(f"{k}={v}" for k, v in list(shown.items())[:8])
         table.add_row(asset, (meta["folder"] + "\n" if "folder" in meta else "") + what)
     console.print(table)
-    for name, (passed, meta) in outcome.checks.items():
+    for name, (passed, meta) in checks.items():
         mark = "[green]passed[/green]" if passed else "[red]FAILED[/red]"
         console.print(f"check {name}: {mark} {meta.get('failures', '')}")
-    if not all(passed for passed, _ in outcome.checks.values()):
+    if not all(passed for passed, _ in checks.values()):
         err_console.print("[red]blocking checks failed[/red]: this map must not be published")
         if strict:
             raise typer.Exit(3)
@@ -240,14 +255,40 @@ StoreRoot = Annotated[str, typer.Option("--store", help="Map store root (a folde
 FieldName = Annotated[str, typer.Option("--field", help="Field name.")]
 
 
+def _guess(text: str) -> tuple[float, float, float]:
+    from pipeline.errors import InputError
+
+    try:
+        x, y, yaw = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--guess {text!r}: expected x,y,yaw_deg (metres in field ENU, degrees CCW from east)") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise InputError(f"--guess {text!r}: not finite")
+    return x, y, yaw
+
+
 @app.command()
-def localize(image: Annotated[Path, typer.Option("--image", help="Query image (PNG/JPEG).")],
+def localize(image: Annotated[Optional[Path], typer.Option("--image", help="Query image (PNG/JPEG).")] = None,
+             cloud: Annotated[Optional[Path], typer.Option(
+                 "--cloud", help="Local point cloud (.ply/.pcd/.las/.laz), in the platform's local/odometry frame.")] = None,
+             guess: Annotated[Optional[str], typer.Option(
+                 help="With --cloud: initial guess x,y,yaw_deg of the cloud's frame in the map; without it, global registration.")] = None,
              field: FieldName = "demo", store: StoreRoot = "data/maps",
              version: Annotated[str, typer.Option(help="Map version, or latest.")] = "latest") -> None:
-    """Localise a query image in a published map version; prints the localisation answer JSON."""
-    from pipeline.localize import localize_image
+    """Localise a query image (relocalisation index) or a local point cloud (against the G-PC) in a published map
+    version; prints the localisation answer JSON, exit 1 when it fails."""
+    from pipeline.errors import InputError
+    from pipeline.localize import localize_cloud, localize_image
 
-    answer = localize_image(store, field, image, version)
+    if (image is None) == (cloud is None):
+        raise InputError("farmmap localize: give exactly one of --image FILE or --cloud FILE")
+    if guess is not None and cloud is None:
+        raise InputError("farmmap localize: --guess goes with --cloud")
+    if cloud is not None:
+        answer = localize_cloud(store, field, cloud, version, _guess(guess) if guess is not None else None)
+    else:
+        assert image is not None
+        answer = localize_image(store, field, image, version)
     print(json.dumps(answer))
     if not answer["ok"]:
         raise typer.Exit(1)

@@ -41,6 +41,9 @@ def test_map_demo_date_from_nothing(demo_season: DemoSeason):
     assert "check camera_accuracy: passed" in run.stdout
     first = load_map(demo_season.store, "demo", "v0001")
     assert first.dates == [FIRST] and first.parent is None
+    # --lidar builds the lidar map before publishing, so the version holds it (the refreshed dates' do not)
+    assert {"gpc.ply", "gpc.laz", "plants.csv", "plants.geojson"} <= set(first.files)
+    assert "lidar" in first.read_json("metrics.json")["dates"][FIRST]
     assert figure_count(first.read_text("report.html")) >= 2  # the grid with routes, the localisation errors
     for node in ("node-west", "node-east"):  # the demo field's edge nodes, each with its extract
         assert f"tiles/{node}/edge_node.json" in first.files

@@ -20,6 +20,7 @@ from pipeline.steps import (
     validate_step,
 )
 from pipeline.checks import camera_failures
+from pipeline.steps.lidar import built_lidar
 from workflows.metadata import report_metadata
 from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
@@ -125,16 +126,21 @@ def lidar_eval(context: dg.AssetExecutionContext, farmmap: FarmmapResource, surv
 
 
 @dg.asset(partitions_def=surveys, group_name="publish",
-          description="The date's map published as a new immutable version of the map store (after the blocking checks).")
+          description="The date's map published as a new immutable version of the map store (after the blocking "
+                      "checks), with the date's lidar map (G-PC, plants, lidar metrics) when it has been built.")
 def map_version(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
                 keyframes: StageResult | None, camera_sfm: StageResult | None, mesh_grid: StageResult | None,
                 camera_eval: StageResult | None) -> str | None:
-    # The lidar map joins the published version once its trajectory is good enough (issue 4); until then its
-    # assets are built on their own (farmmap map --lidar, or the UI) and publishing does not wait for them.
-    name = publish_step(farmmap.survey(context.partition_key), farmmap.config(), farmmap.store_root, survey_ingested,
-                        keyframes, camera_sfm, mesh_grid, camera_eval, None, None, None)
+    # The lidar assets are not inputs: the refresh job (map_survey) builds the camera map only, as a full date's
+    # lidar evaluation takes many minutes. The version takes the lidar map that is already in the work area for this
+    # config and these inputs (built by lidar_survey, the UI, or `farmmap map --lidar`, which builds it first).
+    ref, config = farmmap.survey(context.partition_key), farmmap.config()
+    plants_result, gpc_result, lidar_eval_result = built_lidar(ref, config, survey_ingested, camera_sfm)
+    name = publish_step(ref, config, farmmap.store_root, survey_ingested, keyframes, camera_sfm, mesh_grid, camera_eval,
+                        plants_result, gpc_result, lidar_eval_result)
+    held = [r.ref for r in (gpc_result, plants_result, lidar_eval_result) if r is not None]
     context.add_output_metadata({"version": name or "not published (unreferenced or empty map)",
-                                 "store": farmmap.store_root})
+                                 "store": farmmap.store_root, "lidar": ", ".join(held) or "not built"})
     return name
 
 

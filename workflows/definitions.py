@@ -26,8 +26,8 @@ def resource_from_env() -> FarmmapResource:
 
 
 # What a refresh builds: the date's camera map, its merge into the season and the new version. The lidar map is
-# its own job (its full-date evaluation takes many minutes and the version does not hold it yet), as with
-# `farmmap map --lidar`.
+# its own job (its full-date evaluation takes many minutes); map_version puts it into the version when it was built
+# before (lidar_survey then map_survey, as `farmmap map --lidar` runs them), and publishes without it otherwise.
 map_job = dg.define_asset_job("map_survey", selection=dg.AssetSelection.assets(*(a for a in survey_assets
                                                                                  if a not in lidar_assets)),
                               description="Build the map of one survey date, merge it into the season, publish.")

@@ -11,6 +11,8 @@ Decisions made here (tell the stage owners, not the stages):
   voxel before concatenation, so memory is bounded by the area covered, not by the survey length.
 - stages.gpc has no reader: gpc.ply (MAP_FORMAT.md) holds points and normals; the ground labels and the SMRF DEM
   that plant detection and L-PC need are kept beside it in ground.npz.
+- publishing: a version holds the date's lidar map when it has been built (built_lidar looks the results up by the
+  steps' own keys); publishing never builds it, so the camera-only refresh does not wait many minutes for it.
 """
 
 from __future__ import annotations
@@ -86,6 +88,45 @@ def _camera_trajectory(sfm: StageResult | None, rig: Rig) -> Trajectory | None:
     return camera_base_trajectory(a[:, 0], T, rig["camera"].T_base_sensor)
 
 
+# The keys of the lidar results: the steps and built_lidar share them, so a lookup finds exactly what a step wrote.
+def trajectory_key(config: FarmmapConfig, ingest: StageResult, sfm: StageResult | None) -> str:
+    return stage_key("trajectory", config.trajectory, {"ingest": ingest.ref, **({"sfm": sfm.ref} if sfm else {})})
+
+
+def gpc_key(config: FarmmapConfig, ingest: StageResult, trajectory: StageResult) -> str:
+    return stage_key("gpc", {"gpc": config.gpc.model_dump(mode="json"),
+                             "pushbroom": config.trajectory.pushbroom.model_dump(mode="json")},
+                     {"ingest": ingest.ref, "trajectory": trajectory.ref})
+
+
+def plants_key(config: FarmmapConfig, ingest: StageResult, gpc: StageResult) -> str:
+    return stage_key("plants", config.plants, {"gpc": gpc.ref, "ingest": ingest.ref})
+
+
+def lidar_eval_key(config: FarmmapConfig, trajectory: StageResult, plants: StageResult, gpc: StageResult | None) -> str:
+    inputs = {"trajectory": trajectory.ref, "plants": plants.ref, **({"gpc": gpc.ref} if gpc else {})}
+    return stage_key("lidar_eval", {"lpc": config.lpc.model_dump(mode="json"), "match_radius_m": DEFAULT_MATCH_RADIUS_M},
+                     inputs)
+
+
+def built_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult | None
+                ) -> tuple[StageResult | None, StageResult | None, StageResult | None]:
+    """(plants, gpc, lidar_eval) of the date's lidar map as far as it has been built with this config on these
+    inputs, None for each result not in the work area. Computes nothing and reads no survey: it walks the keys the
+    lidar steps use (trajectory -> gpc -> plants -> lidar_eval, the lidar_eval of a G-PC, as the lidar assets
+    build it), so publishing can take the lidar map when it is there without waiting for it."""
+    work = ref.work()
+    trajectory = work.result("trajectory", trajectory_key(config, ingest, sfm))
+    if trajectory is None:
+        return None, None, None
+    gpc = work.result("gpc", gpc_key(config, ingest, trajectory))
+    if gpc is None:
+        return None, None, None
+    plants = work.result("plants", plants_key(config, ingest, gpc))
+    evaluation = work.result("lidar_eval", lidar_eval_key(config, trajectory, plants, gpc)) if plants else None
+    return plants, gpc, evaluation
+
+
 def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
                     sfm: StageResult | None = None) -> StageResult | None:
     """Sweeps -> kiss-icp (3-D clouds) fused with wheel odometry, the camera map (when given) and GNSS in gtsam;
@@ -97,7 +138,7 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     if not survey.has_lidar:
         return None
     work = ref.work()
-    key = stage_key("trajectory", config.trajectory, {"ingest": ingest.ref, **({"sfm": sfm.ref} if sfm else {})})
+    key = trajectory_key(config, ingest, sfm)
     if (done := work.result("trajectory", key)) is not None:
         return done
     started = time.perf_counter()
@@ -160,8 +201,7 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
     if trajectory is None:
         return None
     work = ref.work()
-    key = stage_key("gpc", {"gpc": config.gpc.model_dump(mode="json"), "pushbroom": config.trajectory.pushbroom.model_dump(
-        mode="json")}, {"ingest": ingest.ref, "trajectory": trajectory.ref})
+    key = gpc_key(config, ingest, trajectory)
     if (done := work.result("gpc", key)) is not None:
         return done
     started = time.perf_counter()
@@ -207,7 +247,7 @@ def plants_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, gpc:
     if gpc is None:
         return None
     work = ref.work()
-    key = stage_key("plants", config.plants, {"gpc": gpc.ref, "ingest": ingest.ref})
+    key = plants_key(config, ingest, gpc)
     if (done := work.result("plants", key)) is not None:
         return done
     started = time.perf_counter()
@@ -301,8 +341,7 @@ def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, 
     if truth is None or truth.trajectory is None:
         return None
     work = ref.work()
-    inputs = {"trajectory": trajectory.ref, "plants": plants.ref, **({"gpc": gpc.ref} if gpc else {})}
-    key = stage_key("lidar_eval", {"lpc": config.lpc.model_dump(mode="json"), "match_radius_m": DEFAULT_MATCH_RADIUS_M}, inputs)
+    key = lidar_eval_key(config, trajectory, plants, gpc)
     if (done := work.result("lidar_eval", key)) is not None:
         return done
     started = time.perf_counter()
