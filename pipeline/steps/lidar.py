@@ -22,6 +22,7 @@ import json
 import time
 from collections import Counter
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +37,12 @@ F64 = NDArray[np.float64]
 DEFAULT_MATCH_RADIUS_M = 0.1  # PlantsConfig has no match radius (checked): evaluation uses this one
 LPC_GUESS_OFFSET_M, LPC_GUESS_YAW_DEG = 0.3, 3.0  # perturbation of the true pose standing for a GNSS/odometry guess
 TRAJECTORY_HEADER = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
+
+
+class TruthToMap(Protocol):
+    """Truth -> map frame of the evaluation: stages.sfm.sim3.Similarity or stages.evaluate.LocalTruthToMap."""
+
+    def apply(self, xyz: F64) -> F64: ...
 
 
 def _rig(ingest: StageResult) -> Rig:
@@ -105,8 +112,9 @@ def plants_key(config: FarmmapConfig, ingest: StageResult, gpc: StageResult) -> 
 
 def lidar_eval_key(config: FarmmapConfig, trajectory: StageResult, plants: StageResult, gpc: StageResult | None) -> str:
     inputs = {"trajectory": trajectory.ref, "plants": plants.ref, **({"gpc": gpc.ref} if gpc else {})}
-    return stage_key("lidar_eval", {"lpc": config.lpc.model_dump(mode="json"), "match_radius_m": DEFAULT_MATCH_RADIUS_M},
-                     inputs)
+    return stage_key("lidar_eval", {"lpc": config.lpc.model_dump(mode="json"), "match_radius_m": DEFAULT_MATCH_RADIUS_M,
+                                    "query_frame": config.evaluate.query_frame,
+                                    "local_sigma_m": config.evaluate.local_sigma_m}, inputs)
 
 
 def built_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult | None
@@ -281,9 +289,12 @@ def _perturbed(T: F64, rng: np.random.Generator) -> F64:
     return G
 
 
-def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, truth_to_map: F64) -> dict[str, object]:
+def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, truth_to_map: F64,
+         to_map: TruthToMap) -> dict[str, object]:
     """Each query sweep (base_link frame by its mount) localised in the G-PC from its true pose (in the map frame)
-    perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG: the guess stands for the GNSS/odometry prior."""
+    perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG: the guess stands for the GNSS/odometry prior. The true
+    pose's position is carried by `to_map` (the configured frame: the G-PC's own at that place, or the global fit);
+    error_global_mm is against the global fit alone."""
     from pipeline.survey.clouds import default_lidar_sensor, read_las_cloud, read_open3d_cloud
     from stages.lpc import localize_lpc, pose_error
 
@@ -294,15 +305,32 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
             continue
         pts = (read_las_cloud if q.path.suffix.lower() in (".las", ".laz") else read_open3d_cloud)(q.path)
         pts = pts[np.isfinite(pts).all(1)] @ rig[sensor].T_base_sensor[:3, :3].T + rig[sensor].T_base_sensor[:3, 3]
-        T_true = truth_to_map @ np.asarray(q.T_world_base)
+        T_global = truth_to_map @ np.asarray(q.T_world_base)
+        T_true = T_global.copy()
+        T_true[:3, 3] = to_map.apply(np.asarray(q.T_world_base)[:3, 3])
         res = localize_lpc(pts, cloud, _perturbed(T_true, rng), config.lpc)
         mm, deg = pose_error(res.T_map_local, T_true)
-        rows.append({"file": q.path.name, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason})
+        rows.append({"file": q.path.name, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason,
+                     "error_global_mm": pose_error(res.T_map_local, T_global)[0]})
     ok = [r["error_mm"] for r in rows if r["ok"]]
     out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": len(ok)}
     if ok:
-        out.update(lpc_error_median_mm=float(np.median(ok)), lpc_error_max_mm=float(np.max(ok)))
+        out.update(lpc_error_median_mm=float(np.median(ok)), lpc_error_max_mm=float(np.max(ok)),
+                   lpc_error_median_global_mm=float(np.median([r["error_global_mm"] for r in rows if r["ok"]])))
     return out
+
+
+def _truth_to_map_local(trajectory: StageResult, truth_trajectory: Trajectory, A: F64,
+                        sigma_m: float) -> TruthToMap:
+    """The global rigid fit A (4, 4) plus the lidar map's own displacement at each place (stages.evaluate
+    LocalTruthToMap over the fused trajectory against the truth, one pose in ten), as camera_eval judges queries."""
+    from stages.evaluate import LocalTruthToMap
+    from stages.sfm.sim3 import Similarity
+
+    fused, gt_t = read_trajectory(trajectory), np.asarray(truth_trajectory.t)
+    t = fused.t[::10]
+    true = np.column_stack([np.interp(t, gt_t, np.asarray(truth_trajectory.T_world_base)[:, k, 3]) for k in range(3)])
+    return LocalTruthToMap(Similarity(1.0, A[:3, :3], A[:3, 3]), true, fused.T_world_base[::10, :3, 3], sigma_m)
 
 
 def _truth_to_map(trajectory: StageResult, truth_trajectory: Trajectory) -> tuple[F64, dict[str, float]]:
@@ -346,17 +374,29 @@ def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, 
         return done
     started = time.perf_counter()
     A, traj = _truth_to_map(trajectory, truth.trajectory)
+    local = _truth_to_map_local(trajectory, truth.trajectory, A, config.evaluate.local_sigma_m)
+    from stages.sfm.sim3 import Similarity
+
+    to_map: TruthToMap = local if config.evaluate.query_frame == "local" else Similarity(1.0, A[:3, :3], A[:3, 3])
     mapped = [_MappedPlant(r["plant_id"], float(r["x"]), float(r["y"]), float(r["radius_m"]), float(r["height_m"]))
               for r in read_csv(plants.path / "plants.csv")]
-    moved = [replace(g, x=float(A[0, :2] @ (g.x, g.y) + A[0, 3]), y=float(A[1, :2] @ (g.x, g.y) + A[1, 3])) for g in truth.plants]
-    ev = evaluate_plants(mapped, moved, DEFAULT_MATCH_RADIUS_M)  # type: ignore[arg-type]  # duck-typed Plant
-    metrics: dict[str, object] = {k: ev[k] for k in ("plant_precision", "plant_recall", "plant_f1", "centre_error_median_cm",
-                                  "radius_error_median_cm", "height_error_median_cm") if k in ev}
-    report: dict[str, object] = {"plants": ev, "match_radius_m": DEFAULT_MATCH_RADIUS_M, "match_radius_from": "default",
+
+    def moved_by(T: TruthToMap) -> list:
+        xy = T.apply(np.array([[g.x, g.y, 0.0] for g in truth.plants]).reshape(-1, 3))[:, :2]
+        return [replace(g, x=float(x), y=float(y)) for g, (x, y) in zip(truth.plants, xy)]
+    ev = evaluate_plants(mapped, moved_by(to_map), DEFAULT_MATCH_RADIUS_M)  # type: ignore[arg-type]  # duck-typed Plant
+    ev_global = evaluate_plants(mapped, moved_by(Similarity(1.0, A[:3, :3], A[:3, 3])), DEFAULT_MATCH_RADIUS_M)  # type: ignore[arg-type]
+    keys = ("plant_precision", "plant_recall", "plant_f1", "centre_error_median_cm", "radius_error_median_cm",
+            "height_error_median_cm")
+    metrics: dict[str, object] = {k: ev[k] for k in keys if k in ev}
+    metrics.update({f"{k}_global": ev_global[k] for k in ("plant_f1", "centre_error_median_cm") if k in ev_global})
+    metrics["query_frame"] = config.evaluate.query_frame
+    report: dict[str, object] = {"plants": ev, "plants_global": ev_global, "match_radius_m": DEFAULT_MATCH_RADIUS_M,
+                                 "match_radius_from": "default",
                                  "plants_georeferenced": evaluate_plants(mapped, truth.plants, DEFAULT_MATCH_RADIUS_M),  # type: ignore[arg-type]
                                  "trajectory": traj, "truth_to_map": A}
     if gpc is not None:
-        report["lpc"] = lpc = _lpc(survey, ingest, gpc, config, A)
+        report["lpc"] = lpc = _lpc(survey, ingest, gpc, config, A, to_map)
         metrics.update({k: v for k, v in lpc.items() if k.startswith("lpc_")})
     with work.writing("lidar_eval", key, config.lpc) as out:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))  # the date's "lidar" block, as camera_eval

@@ -31,7 +31,8 @@ import pycolmap
 from numpy.typing import NDArray
 
 from stages.sfm.config import SfmConfig
-from stages.sfm.sim3 import Similarity, level_about_axis, refit_given_rotation, robust_sim3, rotation_std, umeyama
+from stages.sfm.sim3 import (Similarity, level_about_axis, levelled_fit, refit_given_rotation, robust_sim3, rotation_std,
+                              umeyama, up_from_cameras)
 
 
 @dataclass(eq=False)
@@ -180,8 +181,16 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
         if lever_arm_cam is not None:  # GNSS = camera centre + R_enu_cam @ lever arm
             goal = target - np.einsum("ij,kjl,l->ki", transform.R, rots[idx], np.asarray(lever_arm_cam, float))
         if use_level:
-            levelled = level_about_axis(transform.R, axis, rots[idx][inl, :, 0], rots[idx][inl, :, 1])
-            if levelled is None:
+            up_src = up_from_cameras(rots[idx][inl], centres[idx][inl])
+            levelled = None if up_src is not None else level_about_axis(transform.R, axis, rots[idx][inl, :, 0],
+                                                                        rots[idx][inl, :, 1])
+            if up_src is not None:
+                # the ground-robot prior decides up (camera x axes and travel horizontal), GNSS the rest in 2-D: a
+                # short straight track whose vertical GNSS drift rivals its travel was fitted 82 deg tilted, with
+                # its worst axis vertical, and levelling the roll about that axis cannot fix a tilted track
+                transform = levelled_fit(centres[idx][inl], goal[inl], up_src, 1.0 / sigma[inl] ** 2, scale=fixed_scale)
+                result.level_prior_used = True
+            elif levelled is None:
                 result.warnings.append("level prior not applicable (worst axis near vertical); rotation from GNSS only")
                 use_level = False
             else:
@@ -211,7 +220,7 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
     result.inliers = {names[i]: bool(b) for i, b in zip(idx, inl)}
     if result.level_prior_used:
         result.warnings.append(f"GNSS leaves the rotation uncertain ({result.rotation_std_deg:.1f} deg about "
-                               f"{np.round(axis, 2).tolist()}): levelled with the no-roll camera prior")
+                               f"{np.round(axis, 2).tolist()}): levelled with the ground-robot prior (no camera roll, level travel)")
     if result.scale_rel_std is not None and result.scale_rel_std > 0.05:
         result.warnings.append(f"scale uncertain: {result.scale_rel_std:.0%} (1 sigma), the track is short for its GNSS noise")
     if inl.mean() < 0.5:

@@ -11,6 +11,10 @@
   axis, from the information matrix sum_i (|q_i|^2 I - q_i q_i^T) / sigma_i^2 of a
   small rotation applied to the centred target points q_i. A straight row puts the
   centres on a line and leaves the rotation about that line undetermined.
+- `up_from_cameras` / `levelled_fit`: when GNSS cannot even tell up (a short
+  straight survey whose vertical GNSS drift is as large as its travel), the model's
+  up comes from the ground-robot prior alone (camera x axes and the direction of
+  travel are horizontal), and GNSS gives heading, scale and position in 2-D.
 - `level_about_axis`: resolve that rotation with the ground-robot prior that the
   cameras' x axes (image right) are horizontal (each camera's, least squares) and
   their y axes point down.
@@ -205,3 +209,49 @@ def level_about_axis(R: NDArray[np.float64], axis: NDArray[np.float64], right_sr
     if best is None:
         return None
     return best[2] @ R
+
+
+def up_from_cameras(rots: NDArray[np.float64], centres: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """The model's up (3,) of a ground robot's cameras: the direction most nearly perpendicular to every camera x
+    axis (image right: no roll) and to every step of the travel (flat ground), pointing against the cameras' mean y
+    (image down). rots (K, 3, 3) camera-to-model, centres (K, 3). None when that direction is not determined."""
+    right = rots[:, :, 0]
+    steps = np.diff(centres, axis=0)
+    length = np.linalg.norm(steps, axis=1)
+    moving = length > 1e-6 * max(float(length.max(initial=0.0)), 1e-12)
+    dirs = steps[moving] / length[moving, None]
+    M = right.T @ right / max(len(right), 1) + (dirs.T @ dirs / len(dirs) if len(dirs) else 0.0)
+    evals, evecs = np.linalg.eigh(M)
+    if evals[1] < 1e-3 or evals[0] > 0.25 * evals[1]:  # two directions equally free (or none): no unique up
+        return None
+    up = evecs[:, 0]
+    return -up if up @ rots[:, :, 1].mean(axis=0) > 0 else up
+
+
+def levelled_fit(src: NDArray[np.float64], dst: NDArray[np.float64], up_src: NDArray[np.float64],
+                 weights: NDArray[np.float64] | None = None, scale: float | None = None) -> Similarity:
+    """dst ~ s R src + t with R @ up_src = +z: the rotation about z, the scale (unless given) and the horizontal
+    translation from the horizontal coordinates (2-D weighted Umeyama), the height from the weighted mean."""
+    u = up_src / np.linalg.norm(up_src)
+    axis = np.cross(u, [0.0, 0.0, 1.0])
+    angle = float(np.arctan2(np.linalg.norm(axis), u[2]))
+    R0 = pycolmap.Rotation3d(axis / np.linalg.norm(axis) * angle).matrix() if np.linalg.norm(axis) > 1e-12 else (
+        np.eye(3) if u[2] > 0 else np.diag([1.0, -1.0, -1.0]))
+    p = np.asarray(src, dtype=np.float64) @ R0.T
+    q = np.asarray(dst, dtype=np.float64)
+    w = np.ones(len(p)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    mp, mq = w @ p[:, :2], w @ q[:, :2]
+    a, b = p[:, :2] - mp, q[:, :2] - mq
+    C = (b * w[:, None]).T @ a  # 2 x 2 cross-covariance
+    yaw = float(np.arctan2(C[1, 0] - C[0, 1], C[0, 0] + C[1, 1]))
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    Rz = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    if scale is None:
+        var = float(w @ (a**2).sum(axis=1))
+        scale = float((C[0, 0] + C[1, 1]) * c + (C[1, 0] - C[0, 1]) * s_) / var if var > 0 else 1.0
+    R = Rz @ R0
+    t = np.empty(3)
+    t[:2] = mq - scale * (Rz[:2, :2] @ mp)
+    t[2] = float(w @ (q[:, 2] - scale * p[:, 2]))
+    return Similarity(float(scale), R, t)

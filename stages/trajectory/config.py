@@ -192,6 +192,11 @@ class FusionConfig(BaseModel):
                     "between-factors + per-fix priors: 21.5 cm RMSE, the camera map itself 1.9 cm). The lidar map then "
                     "shares the camera map's frame. False: camera increments as between-factors and GNSS priors.",
     )
+    camera_anchor_max_tilt_deg: float = Field(
+        5.0, gt=0, description="camera_anchor only when the camera map stands level: the median tilt of its base_link "
+                               "up axis from ENU up at most this (a straight 20 s survey's map came out 82 deg "
+                               "tilted); otherwise its increments are used, which a global tilt does not touch.",
+    )
     camera_scale_from_lidar: bool = Field(
         True,
         description="camera_anchor: rescale the camera map about its centre by the lidar odometry's travel over the "

@@ -160,3 +160,29 @@ def test_odometry_scale_measures_base_link_chords(T_true):
     res = odometry_scale(rec, dict(zip([f"{i:06d}.png" for i in range(len(centres))], times)), times, None, SfmConfig(),
                          odom_xy=base[:, :2], base_in_cam=base_in_cam)
     assert res.metric and res.scale == pytest.approx(T_true.scale, rel=1e-6)
+
+
+def test_short_straight_track_with_vertical_gnss_drift_takes_up_from_the_cameras(T_true):
+    """5 m of straight travel while the fixes' height drifts 4 m (standard GNSS's vertical bias, 2x the horizontal):
+    a free fit tilts the track (the 20 s demo survey's map came out 82 deg tilted, its worst axis vertical), and
+    levelling the roll about that axis cannot untilt it. Up comes from the cameras (no roll, level
+    travel); heading, scale and position from GNSS in 2-D."""
+    rng = np.random.default_rng(3)
+    n = 25
+    heading = np.array([1.0, 0.0, 0.0])
+    centres = np.outer(np.arange(n) * 0.2, heading) + [0.0, 0.0, 1.0]
+    rots = np.array([camera_axes(heading) for _ in range(n)])
+    times = np.arange(n) * 0.8
+    rec = model_from_enu(centres, rots, T_true)
+    gt, genu = gnss_track(centres, times, 0.3, rng, rate_hz=5.0)
+    genu[:, 2] += 4.0 * (gt - gt[0]) / (gt[-1] - gt[0])  # the vertical bias drifting over the 20 s
+    genu[:, 1] += 0.5 * np.sin(gt / 3.0)
+    res = georegister(rec, {f"{i:06d}.png": t for i, t in enumerate(times)}, gt, genu, 1.5, SfmConfig())
+    assert res.georegistered and res.level_prior_used
+    assert any("levelled" in w for w in res.warnings)
+    for image_id in rec.reg_image_ids():
+        R_wc = rec.image(image_id).cam_from_world().rotation.matrix().T
+        assert abs(R_wc[2, 0]) < np.sin(np.radians(1.0))  # right axis level
+        assert np.degrees(np.arcsin(-R_wc[2, 2])) == pytest.approx(10.0, abs=1.0)  # pitched 10 deg down, as the truth
+        look = R_wc[:2, 2] / np.linalg.norm(R_wc[:2, 2])
+        assert look @ heading[:2] > np.cos(np.radians(10.0))  # heading from 5 m of GNSS with 0.5 m wander

@@ -149,3 +149,17 @@ def test_camera_anchor_takes_its_scale_from_the_lidar() -> None:
     assert scale[True] == pytest.approx(1 / 0.987, abs=2e-4) and scale[False] is None
     assert rmse[False] > 0.03
     assert rmse[True] < 0.005
+
+
+def test_a_tilted_camera_map_is_not_an_anchor() -> None:
+    """A camera map standing 30 deg off level (a bad georegistration) would tilt the lidar map: its increments are
+    used instead, which a global tilt does not change."""
+    path = survey_path()
+    wheel, _ = wheel_odometry(path, scale_sigma=0.0, yaw_sigma_per_m=0.02)
+    t_kf = np.arange(0.0, path.duration, 0.5)
+    camera = camera_base_trajectory(t_kf, _rot(0, 30.0) @ path.T_world_base(t_kf) @ T_BASE_CAM, T_BASE_CAM)
+    fused = fuse_trajectory(keys_with_keyframes(wheel.t[::2], camera.t), TrajectoryConfig(), wheel=wheel, camera=camera)
+    assert fused.report["camera_map_tilt_deg"] == pytest.approx(30.0, abs=1.0)
+    assert not fused.report["camera_anchored"] and fused.report["n_camera_factors"] == len(t_kf) - 1
+    tilt = np.degrees(np.arccos(np.clip(fused.T_world_base[:, 2, 2], -1, 1)))
+    assert tilt.max() < 0.5
