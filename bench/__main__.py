@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-BENCHMARKS = ["foundation", "camera", "season"]
+BENCHMARKS = ["foundation", "camera", "season", "lidar"]
 
 
 def main() -> int:

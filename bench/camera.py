@@ -42,17 +42,16 @@ from typing import Any
 import numpy as np
 
 import stages.sfm  # noqa: F401  (imports zlib before pycolmap: see stages/sfm/__init__.py)
+from bench.measure import peak_rss_mb
 from pipeline.config import FarmmapConfig, field_config_path, load_config
 from pipeline.field import FieldConfig
 from pipeline.steps.common import SurveyRef
 
 FIELD = "demo"
 # (naive_s, base_s) per preset: the naive run is quadratic in frames, so its survey stays short.
-DEFAULT_LENGTHS = {None: (20.0, 15.0), "quick": (4.0, 4.0)}
+DEFAULT_LENGTHS = {None: (20.0, 40.0), "quick": (4.0, 4.0)}  # base 40 s: every growth run holds U-turns
 
 
-def _peak_rss_mb() -> float:
-    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, 1)
 
 
 def _cpu_s() -> float:
@@ -91,7 +90,7 @@ def run_ours(ref: SurveyRef, cfg: FarmmapConfig) -> dict[str, Any]:
     rep = sfm.report()
     return {"seconds": total, "cpu_s": cpu, "stage_s": {k: round(v, 2) for k, v in stage_s.items()},
             "keyframes": int(rep["keyframes_in"]), "registered": int(rep["stats"]["registered"]),
-            "registered_fraction": float(rep["registered_fraction"]), "peak_rss_mb": _peak_rss_mb()}
+            "registered_fraction": float(rep["registered_fraction"]), "peak_rss_mb": peak_rss_mb()}
 
 
 def run_naive(ref: SurveyRef, cfg: FarmmapConfig, work: Path) -> dict[str, Any]:
@@ -115,7 +114,7 @@ def run_naive(ref: SurveyRef, cfg: FarmmapConfig, work: Path) -> dict[str, Any]:
     registered = model.reconstruction.num_reg_images()
     return {"seconds": total, "cpu_s": cpu, "stage_s": {"write_frames": round(write_s, 2), "sfm": round(total - write_s, 2)},
             "frames": len(names), "registered": registered,
-            "registered_fraction": round(registered / len(names), 4), "peak_rss_mb": _peak_rss_mb()}
+            "registered_fraction": round(registered / len(names), 4), "peak_rss_mb": peak_rss_mb()}
 
 
 def run_reloc(ref: SurveyRef, cfg: FarmmapConfig, query_stride: int) -> dict[str, Any]:
@@ -159,7 +158,7 @@ def run_reloc(ref: SurveyRef, cfg: FarmmapConfig, query_stride: int) -> dict[str
             "frame_queries": len(latency["frame"]), "ok_fraction": (ok["station"] + ok["frame"]) / len(every),
             "station_ok_fraction": round(ok["station"] / len(latency["station"]), 3) if latency["station"] else None,
             "index_keyframes": len(index.index.names), "index_build_s": index.report["build_s"],
-            "peak_rss_mb": _peak_rss_mb()}
+            "peak_rss_mb": peak_rss_mb()}
 
 
 def _job(fn: Any, verbose: bool, *args: Any) -> dict[str, Any]:
@@ -192,7 +191,7 @@ def main() -> None:
     parser.add_argument("--naive-s", type=float, default=None,
                         help="survey length for the naive comparison, s (default 20; quick 4): naive is quadratic")
     parser.add_argument("--base-s", type=float, default=None,
-                        help="growth runs at 1x, 2x and 4x this survey length, s (default 15; quick 4)")
+                        help="growth runs at 1x, 2x and 4x this survey length, s (default 40; quick 4)")
     parser.add_argument("--verbose", action="store_true", help="show COLMAP's INFO log")
     parser.add_argument("--query-stride", type=int, default=4,
                         help="every N-th non-keyframe video frame is also a relocalisation query")

@@ -84,6 +84,9 @@ def test_refresh_adds_each_ready_date_and_merges_the_season(demo_season: DemoSea
     assert set(merge["trajectory_rmse_cm"]) == set(latest.dates)
     assert max(merge["trajectory_rmse_cm"].values()) < 15.0
     assert {"season.json", "posegraph.g2o"} <= set(latest.files)
+    # the refreshed dates have no lidar map: the first date's G-PC is carried forward, so clouds still localise
+    first = load_map(demo_season.store, "demo", "v0001")
+    assert all(latest.files[f]["sha256"] == first.files[f]["sha256"] for f in ("gpc.ply", "gpc.laz"))
     assert all(f"dates/{d}/grid/occupancy_30cm.json" in latest.files for d in latest.dates)
     dates_in_keyframes = {line.split(",")[2] for line in latest.read_text("keyframes.csv").splitlines()[1:]}
     assert dates_in_keyframes == set(latest.dates)

@@ -21,6 +21,7 @@ import itertools
 import json
 import time
 from collections import Counter
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -289,16 +290,23 @@ def _perturbed(T: F64, rng: np.random.Generator) -> F64:
     return G
 
 
-def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, truth_to_map: F64,
-         to_map: TruthToMap) -> dict[str, object]:
-    """Each query sweep (base_link frame by its mount) localised in the G-PC from its true pose (in the map frame)
-    perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG: the guess stands for the GNSS/odometry prior. The true
-    pose's position is carried by `to_map` (the configured frame: the G-PC's own at that place, or the global fit);
-    error_global_mm is against the global fit alone."""
-    from pipeline.survey.clouds import default_lidar_sensor, read_las_cloud, read_open3d_cloud
-    from stages.lpc import localize_lpc, pose_error
+@dataclass(frozen=True, eq=False)
+class LpcQuery:
+    """One query sweep of a survey as lidar_eval localises it: points in base_link, the guess, the truths."""
 
-    rig, cloud, rng, rows = _rig(ingest), load_gpc(gpc), np.random.default_rng(0), []
+    file: str
+    points: F64  # (M, 3) base_link
+    guess: F64  # (4, 4) the true pose (map frame) perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG
+    T_true: F64  # (4, 4) in the map frame of the evaluation (`to_map`)
+    T_global: F64  # (4, 4) by the global rigid fit alone
+
+
+def lpc_queries(survey, ingest: StageResult, truth_to_map: F64, to_map: TruthToMap) -> Iterator[LpcQuery]:
+    """The survey's query sweeps with a true pose and a known sensor, in order, with the guesses lidar_eval uses
+    (the same random stream), so a benchmark times the same calls."""
+    from pipeline.survey.clouds import default_lidar_sensor, read_las_cloud, read_open3d_cloud
+
+    rig, rng = _rig(ingest), np.random.default_rng(0)
     for q in survey.query_sweeps():
         sensor = q.sensor or default_lidar_sensor(rig)
         if q.T_world_base is None or sensor is None or sensor not in rig:
@@ -308,10 +316,35 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
         T_global = truth_to_map @ np.asarray(q.T_world_base)
         T_true = T_global.copy()
         T_true[:3, 3] = to_map.apply(np.asarray(q.T_world_base)[:3, 3])
-        res = localize_lpc(pts, cloud, _perturbed(T_true, rng), config.lpc)
-        mm, deg = pose_error(res.T_map_local, T_true)
-        rows.append({"file": q.path.name, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason,
-                     "error_global_mm": pose_error(res.T_map_local, T_global)[0]})
+        yield LpcQuery(q.path.name, pts, _perturbed(T_true, rng), T_true, T_global)
+
+
+def lpc_truth(trajectory: StageResult, truth_trajectory: Trajectory, config: FarmmapConfig
+              ) -> tuple[F64, TruthToMap, dict[str, float]]:
+    """The global rigid fit truth -> map (4, 4), the evaluation's frame (config.evaluate.query_frame) and the
+    trajectory RMSEs."""
+    from stages.sfm.sim3 import Similarity
+
+    A, traj = _truth_to_map(trajectory, truth_trajectory)
+    if config.evaluate.query_frame == "local":
+        return A, _truth_to_map_local(trajectory, truth_trajectory, A, config.evaluate.local_sigma_m), traj
+    return A, Similarity(1.0, A[:3, :3], A[:3, 3]), traj
+
+
+def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, truth_to_map: F64,
+         to_map: TruthToMap) -> dict[str, object]:
+    """Each query sweep (base_link frame by its mount) localised in the G-PC from its true pose (in the map frame)
+    perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG: the guess stands for the GNSS/odometry prior. The true
+    pose's position is carried by `to_map` (the configured frame: the G-PC's own at that place, or the global fit);
+    error_global_mm is against the global fit alone."""
+    from stages.lpc import localize_lpc, pose_error
+
+    cloud, rows = load_gpc(gpc), []
+    for q in lpc_queries(survey, ingest, truth_to_map, to_map):
+        res = localize_lpc(q.points, cloud, q.guess, config.lpc)
+        mm, deg = pose_error(res.T_map_local, q.T_true)
+        rows.append({"file": q.file, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason,
+                     "error_global_mm": pose_error(res.T_map_local, q.T_global)[0]})
     ok = [r["error_mm"] for r in rows if r["ok"]]
     out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": len(ok)}
     if ok:
@@ -373,11 +406,9 @@ def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, 
     if (done := work.result("lidar_eval", key)) is not None:
         return done
     started = time.perf_counter()
-    A, traj = _truth_to_map(trajectory, truth.trajectory)
-    local = _truth_to_map_local(trajectory, truth.trajectory, A, config.evaluate.local_sigma_m)
     from stages.sfm.sim3 import Similarity
 
-    to_map: TruthToMap = local if config.evaluate.query_frame == "local" else Similarity(1.0, A[:3, :3], A[:3, 3])
+    A, to_map, traj = lpc_truth(trajectory, truth.trajectory, config)
     mapped = [_MappedPlant(r["plant_id"], float(r["x"]), float(r["y"]), float(r["radius_m"]), float(r["height_m"]))
               for r in read_csv(plants.path / "plants.csv")]
 

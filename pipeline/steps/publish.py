@@ -332,6 +332,10 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
             cloud = replace(cloud, points=cloud.points @ C[:3, :3].T + C[:3, 3], normals=cloud.normals @ C[:3, :3].T)
             write_ply(cloud, staging / "gpc.ply")
             write_laz(cloud, staging / "gpc.laz", frame)
+        elif merged.parent is not None:  # no lidar map this date: the season's G-PC so far stays in the version
+            for name in ("gpc.ply", "gpc.laz"):
+                if merged.parent.has(name):
+                    (staging / name).write_bytes(merged.parent.read_bytes(name))
         _season_plants(staging, merged, frame)
         edge_tiles = write_edge_tiles(staging, dict(field.edge_nodes), frame) if field.edge_nodes else {}
         date_metrics: dict[str, object] = {}

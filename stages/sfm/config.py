@@ -26,6 +26,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator, model_valida
 # baseline instead (reconstruct.py), so these two gates are opened.
 FORWARD_MOTION_MAPPER_DEFAULTS: dict[str, Any] = {
     "mapper": {"init_max_forward_motion": 1.0, "init_min_tri_angle": 4.0},
+    # Global bundle adjustment when the model has grown by 50 % (COLMAP: 10 %). Local BA refines every new image
+    # anyway; at 10 % the global BAs made mapping grow as n^1.4-1.6 (a 160 s survey took 440 s). At 50 %, with
+    # 201 and 399 keyframes (80 s and 160 s surveys): 124 s and 240 s (slope 0.96 wall, 1.02 CPU), keyframe
+    # RMSE 0.54 and 1.64 cm (the 405-keyframe demo date had 1.9 cm at 10 %).
+    "ba_global_frames_ratio": 1.5,
+    "ba_global_points_ratio": 1.5,
 }
 
 OPTION_STRUCTS: dict[str, type] = {
