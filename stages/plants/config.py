@@ -15,8 +15,56 @@ class PlantsConfig(BaseModel):
     min_height_m: float = Field(
         0.03,
         ge=0,
-        description="Non-ground points lower than this above the ground model are ignored (soil clods, the ground "
-        "split's residue).",
+        description="Non-ground points lower than this above the soil level are ignored (soil clods, the ground "
+        "split's residue); the floor of the threshold, which noise_sigmas raises on a noisy soil band.",
+    )
+    noise_sigmas: float = Field(
+        2.5,
+        ge=0,
+        description="Non-ground points lower than this many soil-noise sigmas above the soil level are soil: the "
+        "threshold is max(min_height_m, noise_sigmas * sigma), sigma measured on the soil band's lower half "
+        "(detect.soil_model).",
+    )
+    grow_sigmas: float = Field(
+        1.5,
+        ge=0,
+        description="A detected plant is grown by the non-ground points at least this many soil-noise sigmas above "
+        "the soil (its lower leaves, under the detection threshold) chained to it; >= noise_sigmas: no growth.",
+    )
+    grow_max_m: float = Field(
+        0.05, ge=0, description="Growth reaches at most this far outside the detected plant's circle (0: no growth)."
+    )
+    max_height_m: float = Field(
+        1.0,
+        gt=0,
+        description="Clusters taller than this are not crops (marker posts, walls, trees); the seed's crops stay "
+        "under 0.5 m.",
+    )
+    max_ground_slope: float = Field(
+        0.7,
+        gt=0,
+        description="Clusters where the ground model is steeper than this (rise over run; 0.7 = 35 deg) are not "
+        "plants: banks (a ditch's), where a lower-envelope ground model cuts through the soil. Raised beds' flanks "
+        "are far gentler.",
+    )
+    soil_cell_m: float = Field(
+        0.5,
+        gt=0,
+        description="Cell of the soil level: the median height over the ground model of all points in the cell "
+        "(a DEM that is a lower envelope lies under the noisy soil band). Larger than a plant, so that plants hold "
+        "a minority of a cell's points.",
+    )
+    soil_ring_gap_m: float = Field(
+        0.03, ge=0, description="A plant's ground level is the soil in a ring starting this far outside its radius."
+    )
+    soil_ring_width_m: float = Field(
+        0.12, gt=0, description="Width of that ring (points inside other plants are left out)."
+    )
+    max_height_to_radius: float = Field(
+        6.0,
+        gt=0,
+        description="Clusters taller than this many times their radius are not plants (marker posts, poles, the "
+        "ends of walls); a young bean seen only above the soil band measures up to ~3.5.",
     )
     cluster_eps_m: float = Field(
         0.05,
@@ -25,12 +73,20 @@ class PlantsConfig(BaseModel):
         "one connected group; touching plants end up in one group and are split afterwards.",
     )
     cluster_min_samples: int = Field(5, ge=1, description="DBSCAN min_samples: core points need this many neighbours.")
-    min_plant_points: int = Field(30, ge=1, description="Groups (and final plants) with fewer points are dropped.")
+    min_plant_points: int = Field(
+        8,
+        ge=1,
+        description="Groups (and final plants) with fewer points above the detection threshold are dropped (a young "
+        "plant in a thick soil band shows ~10 at a 2.35 cm voxel).",
+    )
     min_plant_radius_m: float = Field(
-        0.04,
+        0.01,
         gt=0,
-        description="A plant's footprint must hold a disc of at least this radius (its distance-transform peak); "
-        "smaller groups are weeds or noise.",
+        description="A plant's footprint (its points above the detection threshold) must hold a disc of at least "
+        "this radius (its distance-transform peak) to seed a plant; min_radius_m judges the grown plant.",
+    )
+    min_radius_m: float = Field(
+        0.02, gt=0, description="Plants whose measured radius R (after growth) is smaller are specks of noise or weeds."
     )
     footprint_cell_m: float = Field(
         0.01, gt=0, description="Raster cell of a group's footprint (its points' xy), on which the plants are counted."

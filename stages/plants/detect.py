@@ -3,9 +3,16 @@
 The seed clusters the crop points with K-means for a known k (39 plants in
 its Gazebo rows). Here k comes from the data:
 
-1. the non-ground points at least `min_height_m` above the ground model are
-   grouped by DBSCAN on their xy (scikit-learn): each group is one plant or a
-   few touching ones;
+0. the soil (soil_model): the ground model is a lower envelope (SMRF's DEM)
+   under a soil band as thick as the range noise of the survey (a few cm with
+   side-looking 2-D scanners, in layers a voxel grid spacing apart), and the
+   band's upper half is not labelled ground: over the DEM it stands as high as
+   a young plant. The soil level (median per `soil_cell_m` cell, the points a
+   plant lifts left out) and the band's sigma (its lower half, which plants do
+   not reach) are measured per cell; a point's height is taken over that level;
+1. the non-ground points at least max(`min_height_m`, `noise_sigmas` sigma)
+   above the soil are grouped by DBSCAN on their xy (scikit-learn): each group
+   is one plant or a few touching ones;
 2. a group's footprint (its xy rasterised, closed, holes filled) is turned
    into a distance transform (scipy.ndimage.distance_transform_edt); every
    plant is one of its peaks (the centre of the largest disc inside it), and
@@ -17,7 +24,14 @@ its Gazebo rows). Here k comes from the data:
    circles for `refine_iterations` rounds. `split_method="kmeans"` runs the
    seed's K-means instead (scipy.cluster.vq.kmeans2 started at the peaks): its
    Voronoi cut between centroids hands the edge of the bigger of two touching
-   plants to the smaller one (the test field measures both).
+   plants to the smaller one (the test field measures both);
+4. each plant grows by the weaker points (over `grow_sigmas` sigma, chained to
+   it, within `grow_max_m` of its circle, in its power cell): its lower leaves
+   under the detection threshold count for R;
+5. what is not a plant is dropped: taller than `max_height_m` or than
+   `max_height_to_radius` R (marker posts, walls), no top out of the soil band
+   round it or R under `min_radius_m` (specks of the band), or standing where
+   the ground model is steeper than `max_ground_slope` (a ditch's bank).
 
 Centre: a lidar on one side of the row samples the near side of a plant
 densely and the far side sparsely, so the centroid of the points (the seed's
@@ -26,8 +40,10 @@ points' xy only needs the outline, and even with one half of the outline
 missing it still holds the full widest chord, so its centre does not move;
 it is also the seed's enveloping cylinder with the least radius R
 (`centre_method` keeps the centroid and the top for comparison; the test
-field measures all three). Height = `top_quantile` of z minus the ground
-model at the centre; cone: geometry.fit_cone.
+field measures all three). Ground at the plant (z_ground): the soil level at
+the centre plus the median offset of the soil in a ring round the plant
+(`soil_ring_gap_m`, `soil_ring_width_m`; not the DEM, which lies under the
+band). Height = `top_quantile` of z minus that ground; cone: geometry.fit_cone.
 """
 
 from __future__ import annotations
@@ -40,6 +56,7 @@ import numpy as np
 import scipy.ndimage as ndi
 from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
+from scipy.spatial import cKDTree
 from sklearn.cluster import DBSCAN
 
 from stages.plants.config import PlantsConfig
@@ -174,12 +191,160 @@ def _outside_neighbours(
     return mask
 
 
+MIN_SOIL_POINTS = 20  # a soil cell's quantiles need this many points
+SLOPE_STEP_M = 0.1  # ground slope at a plant: central differences of the ground model this far apart
+
+
+@dataclass(frozen=True)
+class SoilModel:
+    """The soil surface over the G-PC's ground model: a median per `cell_m` cell, and the band's noise sigma."""
+
+    origin: NDArray[np.float64]  # (2,) xy of cell (0, 0)
+    cell_m: float
+    level: NDArray[np.float64]  # (rows, cols) soil height over the ground model; the overall median where empty
+    sigma: NDArray[np.float64]  # (rows, cols) noise sigma of the soil band; the overall median where empty
+
+    def _cells(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        ij = np.floor((np.asarray(xy, np.float64).reshape(-1, 2) - self.origin) / self.cell_m).astype(np.int64)
+        return np.clip(ij[:, 1], 0, self.level.shape[0] - 1), np.clip(ij[:, 0], 0, self.level.shape[1] - 1)
+
+    def at(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Soil height over the ground model at points (M, 2) -> (M,) (nearest cell, clamped to the raster)."""
+        return self.level[self._cells(xy)]
+
+    def sigma_at(self, xy: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Noise sigma of the soil band at points (M, 2) -> (M,)."""
+        return self.sigma[self._cells(xy)]
+
+
+def _cell_stats(
+    flat: NDArray[np.int64], hag: NDArray[np.float64], n_cells: int
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """Per cell (n_cells,): point count, median of hag and its lower-half sigma (median minus the 15.87 %
+    quantile: one sigma of a symmetric band, untouched by what stands above the soil)."""
+    order = np.lexsort((hag, flat))
+    counts = np.bincount(flat, minlength=n_cells)
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    has = counts > 0
+
+    def at(q: float) -> NDArray[np.float64]:
+        if len(hag) == 0:
+            return np.zeros(n_cells)
+        return hag[order[np.where(has, start + np.floor((counts - 1) * q).astype(np.int64), 0)]]
+
+    upper = hag[order[np.where(has, start + counts // 2, 0)]] if len(hag) else np.zeros(n_cells)
+    median = (at(0.5) + upper) / 2
+    return counts, median, np.maximum(median - at(0.15866), 0.0)
+
+
+def soil_model(xy: NDArray[np.float64], hag: NDArray[np.float64], cell_m: float, cap_sigmas: float) -> SoilModel:
+    """Soil model of points xy (N, 2) at heights hag (N,) over the ground model.
+
+    A ground model that is a lower envelope (SMRF's DEM) lies under a noisy soil surface, and the soil
+    points above it (range noise; the layers a voxel grid makes of a thick surface) are not all labelled
+    ground. Per `cell_m` cell, the soil level is the median height over the ground model of the points
+    (ground or not) and sigma the band's lower-half spread (_cell_stats), which plants, standing on the
+    soil, do not reach. Two passes: the second leaves out the points higher than the first pass's level
+    plus `cap_sigmas` sigma, taken as the median over the cell's 3 x 3 neighbourhood (the surrounding
+    soil's), so that a plant covering most of a cell does not lift its level. Sigma is the largest of each
+    cell's 3 x 3 neighbourhood: where the noise changes (the edge of the area the noisier sensors cover) a
+    cell straddling it takes the noisier side.
+    Cells with fewer than MIN_SOIL_POINTS points take the typical values.
+    """
+    if len(xy) == 0:
+        return SoilModel(np.zeros(2), cell_m, np.zeros((1, 1)), np.zeros((1, 1)))
+    origin = xy.min(axis=0)
+    ij = np.floor((xy - origin) / cell_m).astype(np.int64)
+    shape = (int(ij[:, 1].max()) + 1, int(ij[:, 0].max()) + 1)
+    flat = ij[:, 1] * shape[1] + ij[:, 0]
+    n_cells = shape[0] * shape[1]
+    counts, median, spread = _cell_stats(flat, hag, n_cells)
+    ok = counts >= MIN_SOIL_POINTS
+    if ok.any():
+        cap = np.where(ok, median + cap_sigmas * spread, np.inf).reshape(shape)
+        cap = ndi.median_filter(cap, size=3, mode="nearest").ravel()  # the surrounding soil's, not a plant's
+        low = hag <= cap[flat]
+        counts, median, spread = _cell_stats(flat[low], hag[low], n_cells)
+        ok = counts >= MIN_SOIL_POINTS
+    level_all = float(np.median(median[ok])) if ok.any() else float(np.median(hag))
+    sigma_all = float(np.median(spread[ok])) if ok.any() else 0.0
+    level = np.where(ok, median, level_all).reshape(shape)
+    sigma = ndi.maximum_filter(np.where(ok, spread, sigma_all).reshape(shape), size=3, mode="nearest")
+    return SoilModel(origin, cell_m, level, sigma)
+
+
+def _ring_offset(
+    xy: NDArray[np.float64], rel: NDArray[np.float64], c: NDArray[np.float64], r: float,
+    others: NDArray[np.float64], other_r: NDArray[np.float64], config: PlantsConfig,
+) -> float:
+    """The soil round one plant over the coarse soil level: the median of `rel` (heights over the soil level)
+    of the points xy in the ring [r + soil_ring_gap_m, + soil_ring_width_m] and outside every other plant
+    (0 when the ring holds fewer than 10 points: the coarse level stands)."""
+    inner = r + config.soil_ring_gap_m
+    d = np.linalg.norm(xy - c, axis=1)
+    keep = (d >= inner) & (d <= inner + config.soil_ring_width_m)
+    for o, ro in zip(others, other_r):
+        keep &= np.linalg.norm(xy - o, axis=1) > ro + config.soil_ring_gap_m
+    return float(np.median(rel[keep])) if keep.sum() >= 10 else 0.0
+
+
+def _grown(
+    found: list[tuple[NDArray[np.float64], float, NDArray[np.float64]]],
+    weak: NDArray[np.float64],
+    centres: NDArray[np.float64],
+    radii: NDArray[np.float64],
+    config: PlantsConfig,
+) -> list[tuple[NDArray[np.float64], float, NDArray[np.float64]]]:
+    """Each plant grown by the weaker points (M, 3) chained to it (steps of cluster_eps_m) within grow_max_m
+    of its circle and in its power-diagram cell of the plants' circles; centre and radius measured again.
+    The detection threshold keeps only a plant's upper part where the soil band is thick: its lower leaves
+    lie between the two thresholds."""
+    if len(weak) == 0:
+        return found
+    tree = cKDTree(weak[:, :2])
+    out = []
+    for i, (c, r, p) in enumerate(found):
+        idx = np.asarray(tree.query_ball_point(c, r + config.grow_max_m), dtype=np.int64)
+        if len(idx):
+            near = np.flatnonzero(np.linalg.norm(centres - c, axis=1) < radii + r + config.grow_max_m)
+            own = near[_power_labels(weak[idx, :2], centres[near], radii[near])] == i
+            idx = idx[own]
+        taken = np.zeros(len(idx), dtype=bool)
+        if len(idx):
+            sub = cKDTree(weak[idx, :2])
+            frontier = p[:, :2]
+            while len(frontier):
+                near = sub.query_ball_point(frontier, config.cluster_eps_m)
+                hit = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in near] + [np.zeros(0, np.int64)]))
+                hit = hit[~taken[hit]]
+                taken[hit] = True
+                frontier = weak[idx[hit], :2]
+        pts = np.concatenate([p, weak[idx[taken]]]) if taken.any() else p
+        pts = np.unique(pts, axis=0)
+        c2, r2 = _measure(pts[:, :2], pts[:, 2], config.centre_method, config.trim_points, config.trim_m)
+        out.append((c2, r2, pts))
+    return out
+
+
+def _ground_slope(gpc: GpcLike, xy: NDArray[np.float64], step: float) -> NDArray[np.float64]:
+    """Ground-model slope (rise over run) at xy (M, 2) by central differences `step` apart (M,)."""
+    if len(xy) == 0:
+        return np.zeros(0)
+    dx, dy = np.array([step, 0.0]), np.array([0.0, step])
+    gx = gpc.ground_height_at(xy + dx) - gpc.ground_height_at(xy - dx)
+    gy = gpc.ground_height_at(xy + dy) - gpc.ground_height_at(xy - dy)
+    return np.hypot(gx, gy) / (2 * step)
+
+
 def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | None = None) -> list[Plant]:
     """Plants of a G-PC, in row order with ids p0001...; fills `report` (counts, timings) when given."""
     t0 = time.perf_counter()
-    pts = gpc.points[~gpc.is_ground]
-    hag = pts[:, 2] - gpc.ground_height_at(pts[:, :2])
-    pts = pts[hag >= config.min_height_m]
+    all_pts = gpc.points
+    hag = all_pts[:, 2] - gpc.ground_height_at(all_pts[:, :2]) if len(all_pts) else np.zeros(0)
+    soil = soil_model(all_pts[:, :2], hag, config.soil_cell_m, config.noise_sigmas)
+    rel = hag - soil.at(all_pts[:, :2]) if len(all_pts) else hag  # height over the soil level (N,)
+    threshold = np.maximum(config.min_height_m, config.noise_sigmas * soil.sigma_at(all_pts[:, :2]))  # (N,)
+    pts = all_pts[~gpc.is_ground & (rel >= threshold)]
     groups = np.zeros(0, np.int64)
     if len(pts):
         groups = DBSCAN(eps=config.cluster_eps_m, min_samples=config.cluster_min_samples).fit(pts[:, :2]).labels_
@@ -198,26 +363,63 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
                 c, r = _measure(member[idx, :2], member[idx, 2], method, config.trim_points, config.trim_m)
                 found.append((c, r, member[idx]))
     centres = np.array([c for c, _, _ in found]).reshape(-1, 2)
-    z_ground = gpc.ground_height_at(centres) if len(found) else np.zeros(0)
-    order, rows = row_order(centres, config.row_gap_m)
     radii = np.array([r for _, r, _ in found])
-    plants: list[Plant] = []
-    for rank, i in enumerate(order):
-        c, r, p = found[i]
+    if found and config.grow_sigmas < config.noise_sigmas and config.grow_max_m > 0:
+        weak_threshold = np.maximum(config.min_height_m, config.grow_sigmas * soil.sigma_at(all_pts[:, :2]))
+        weak = all_pts[~gpc.is_ground & (rel >= weak_threshold)]
+        found = _grown(found, weak, centres, radii, config)
+        centres = np.array([c for c, _, _ in found]).reshape(-1, 2)
+        radii = np.array([r for _, r, _ in found])
+    z_base = gpc.ground_height_at(centres) + soil.at(centres) if len(found) else np.zeros(0)
+    tree = cKDTree(all_pts[:, :2]) if len(found) else None
+    reach = config.soil_ring_gap_m + config.soil_ring_width_m
+    kept: list[tuple[NDArray[np.float64], float, float, float, NDArray[np.float64]]] = []
+    n_slender = n_low = n_steep = 0
+    thr_at = np.maximum(config.min_height_m, config.noise_sigmas * soil.sigma_at(centres))  # (P,)
+    slope = _ground_slope(gpc, centres, SLOPE_STEP_M)
+    for i, (c, r, p) in enumerate(found):
+        assert tree is not None
+        near = np.asarray(tree.query_ball_point(c, r + reach), dtype=np.int64)
+        others = (np.arange(len(found)) != i) & (np.linalg.norm(centres - c, axis=1) < r + radii + reach)
+        ring = (_ring_offset(all_pts[near, :2], rel[near], c, r, centres[others], radii[others], config)
+                if len(near) else 0.0)
+        zg = float(z_base[i]) + ring
         d = np.linalg.norm(p[:, :2] - c, axis=1)
         radius = float(np.quantile(d, config.radius_quantile)) if config.radius_quantile < 1 else r
         core = d <= config.height_core_fraction * radius  # a touching neighbour's taller edge is not this top
-        height = float(np.quantile(p[core, 2] if core.sum() >= 3 else p[:, 2], config.top_quantile) - z_ground[i])
+        height = float(np.quantile(p[core, 2] if core.sum() >= 3 else p[:, 2], config.top_quantile) - zg)
+        if height > config.max_height_m or height > config.max_height_to_radius * radius:  # posts, walls
+            n_slender += 1
+            continue
+        if height < thr_at[i] or radius < config.min_radius_m:  # no top out of the soil band round it; a speck
+            n_low += 1
+            continue
+        if slope[i] > config.max_ground_slope:  # a bank (the ditch's): the ground model is not the soil there
+            n_steep += 1
+            continue
+        kept.append((c, radius, height, zg, p))
+    centres = np.array([k[0] for k in kept]).reshape(-1, 2)
+    radii = np.array([k[1] for k in kept])
+    order, rows = row_order(centres, config.row_gap_m)
+    plants: list[Plant] = []
+    for rank, i in enumerate(order):
+        c, radius, height, zg, p = kept[i]
+        d = np.linalg.norm(p[:, :2] - c, axis=1)
         own = _outside_neighbours(p[:, :2], i, centres, radii)  # the overlap lens holds the neighbour's low edge
-        cone = fit_cone(d[own], p[own, 2] - z_ground[i], radius, height)
+        cone = fit_cone(d[own], p[own, 2] - zg, radius, height)
         pid = f"p{rank + 1:04d}"
-        plants.append(Plant(pid, float(c[0]), float(c[1]), float(z_ground[i]), radius, height, len(p), cone, int(rows[i])))
+        plants.append(Plant(pid, float(c[0]), float(c[1]), zg, radius, height, len(p), cone, int(rows[i])))
     if report is not None:
         report.update(
             {
                 "n_candidate_points": int(len(pts)),
+                "soil_sigma_median_m": float(np.median(soil.sigma_at(all_pts[:, :2]))) if len(all_pts) else 0.0,
+                "height_threshold_median_m": float(np.median(threshold)) if len(threshold) else config.min_height_m,
                 "n_groups": n_groups,
                 "n_groups_split": n_split,
+                "n_slender_dropped": n_slender,
+                "n_low_dropped": n_low,
+                "n_steep_dropped": n_steep,
                 "n_plants": len(plants),
                 "n_rows": int(rows.max()) + 1 if len(rows) else 0,
                 "timings_s": {"detect": time.perf_counter() - t0},

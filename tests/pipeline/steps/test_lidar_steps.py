@@ -5,9 +5,10 @@ Bounds are measured on this survey (2 shared cores) with margin; the numbers are
   (209 cm horizontal RMSE on this date, 44 cm on 2025-06-01), so it is bounded by 3 sigma of the receiver; the
   error left after a heading + translation fit of the fused trajectory to the true one (the map's own shape)
   measured 9.9 cm (6.1 cm on 2025-06-01) and is bounded at 15 cm;
-- plants are scored in the map frame (truth moved by that fit, as camera_eval does): F1 0.18, centre 5.9 cm,
-  radius 6.5 cm, height 14.1 cm. The same G-PC built with the true trajectory gave F1 0.48 and height 1.1 cm, so the
-  fused trajectory (degenerate kiss-icp frames on flat ground) is what limits the plants here;
+- plants are scored in the map frame (truth moved by that fit, as camera_eval does): F1 0.47, centre 3.3 cm,
+  radius 5.3 cm, height 1.9 cm since the plants stage models the soil band (before: F1 0.18, height 14.1 cm). With
+  the true trajectory the full date's G-PC gives F1 1.0, so the fused trajectory (degenerate kiss-icp frames on flat
+  ground, no camera map in this test) is what limits the plants here;
 - L-PC: the two query sweeps are localised (errors in report.json) but neither passes the stage's verification on
   this small G-PC, so lpc_* is absent from metrics.json (MAP_FORMAT.md: missing figures are absent).
 """
@@ -72,17 +73,17 @@ def test_lidar_steps_on_a_short_demo_survey(tmp_path: Path) -> None:
     report = ev.report()
     t = report["trajectory"]
     print(f"trajectory: {json.dumps(t)}")
-    assert t["rmse_aligned_cm"] < 15.0  # measured 9.9 cm (6.1 cm on another date)
+    assert t["rmse_aligned_cm"] < 15.0  # measured 5.4 cm (9.9 cm before, 6.1 cm on another date)
     # georeferencing: the fixes' common error over 15 s, within 3 sigma of the receiver's h_acc (1.53 m per axis)
     h_acc = float(np.median([float(r["h_acc_m"]) for r in read_csv(ingest.path / "gnss_enu.csv")]))
     assert t["rmse_horizontal_cm"] < 300 * np.sqrt(2) * h_acc  # measured 209 cm (44 cm on another date)
     metrics = json.loads((ev.path / "metrics.json").read_text())
     print(f"metrics: {json.dumps(metrics)}; L-PC: {json.dumps(report.get('lpc'))}")
-    assert plants.report()["n_plants"] > 20  # measured ~200 (precision 0.13: neighbouring rows seen partially, over-split)
+    assert plants.report()["n_plants"] > 20  # measured ~200 before the soil model (precision 0.13), now fewer
     for k in ("plant_precision", "plant_recall", "plant_f1", "centre_error_median_cm", "radius_error_median_cm",
               "height_error_median_cm"):
         assert k in metrics, k
-    assert metrics["plant_f1"] > 0.05  # measured 0.18
+    assert metrics["plant_f1"] > 0.3  # measured 0.47
     assert metrics["centre_error_median_cm"] < 10.0  # bounded by the 10 cm match radius; measured 5.9
     assert report["lpc"]["n_queries"] >= 1
 
