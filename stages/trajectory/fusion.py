@@ -230,6 +230,7 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
                if lidar is not None and T_base_lidar is not None else [])
     wheel_f = _wheel_factors(wheel, t_keys, f) if wheel is not None else []
     camera_f = _camera_factors(camera, t_keys, f) if camera is not None and len(camera) >= 2 else []
+    has_camera = bool(camera_f)
     tilt = _median_tilt_deg(camera) if camera_f else float("nan")
     anchor = _camera_anchors(camera, t_keys) if camera_f and f.camera_anchor and tilt <= f.camera_anchor_max_tilt_deg else []
     gnss = None if anchor else gnss if gnss is not None and len(gnss) else None
@@ -285,7 +286,7 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
         "n_keys": len(t_keys), "n_lidar_factors": len(lidar_f), "n_lidar_inflated": sum(x[3] for x in lidar_f),
         "n_wheel_factors": len(wheel_f), "n_camera_factors": len(camera_f),
         "n_camera_keyframes": 0 if camera is None else len(camera), **init_info,
-        **({"camera_map_tilt_deg": round(tilt, 3), "camera_anchored": bool(anchor)} if camera_f else {}),
+        **({"camera_map_tilt_deg": round(tilt, 3), "camera_anchored": bool(anchor)} if has_camera else {}),
         "error_initial": float(err0), "error_final": float(graph.error(result)), "iterations": int(opt.iterations()),
     }
     if gnss is not None:

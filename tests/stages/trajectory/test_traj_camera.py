@@ -113,6 +113,7 @@ def test_camera_anchor_keeps_the_maps_shape_where_a_slow_gnss_bias_bends_the_inc
     frame_gap = fused[True].T_world_base[on_kf[on_kf >= 0], :3, 3] - camera.T_world_base[on_kf >= 0, :3, 3]
     assert np.abs(frame_gap).max() < 0.01  # the camera map's frame, its 2 m georegistration offset included
     assert fused[True].report["anchored_to_camera_map"] and "n_gnss" not in fused[True].report
+    assert fused[True].report["camera_anchored"] and fused[True].report["camera_map_tilt_deg"] < 0.1
 
 
 def test_camera_anchor_takes_its_scale_from_the_lidar() -> None:
