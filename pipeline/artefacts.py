@@ -8,6 +8,11 @@ name and renamed into place when complete, so a folder that exists is whole:
 a run killed mid-stage leaves only a `.tmp-*` folder, which the next run
 removes and redoes. Each result folder holds `config.json` (the resolved config
 section) and `report.json` (counts and timings) beside the stage's own files.
+
+The key also holds the stage's code version (STAGE_VERSIONS): a change of code
+that changes a stage's result bumps it, so results of the old code are not
+reused (settings are hashed, code is not; a cached SfM model once hid a new
+default of the mapper this way).
 """
 
 from __future__ import annotations
@@ -27,10 +32,17 @@ from typing import Any
 from pydantic import BaseModel
 
 
+# Bump a stage's number when its code changes what it writes (a stage absent here is at 1).
+# 2: sfm (ground-robot levelling, global BA at 50 % growth), camera_eval and lidar_eval (the map's own frame),
+#    trajectory (camera-map anchors), plants (soil model).
+STAGE_VERSIONS: dict[str, int] = {"sfm": 2, "camera_eval": 2, "trajectory": 2, "plants": 2, "lidar_eval": 2}
+
+
 def stage_key(stage: str, config: BaseModel | dict[str, Any] | None, inputs: dict[str, str]) -> str:
-    """12 hex digits of sha256 over the stage name, its config and its input keys."""
+    """12 hex digits of sha256 over the stage name, its code version, its config and its input keys."""
     cfg = config.model_dump(mode="json") if isinstance(config, BaseModel) else (config or {})
-    blob = json.dumps({"stage": stage, "config": cfg, "inputs": dict(sorted(inputs.items()))}, sort_keys=True)
+    blob = json.dumps({"stage": stage, "version": STAGE_VERSIONS.get(stage, 1), "config": cfg,
+                       "inputs": dict(sorted(inputs.items()))}, sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:12]
 
 
