@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import json
 import multiprocessing
 import os
 import resource
@@ -42,7 +41,7 @@ from typing import Any
 import numpy as np
 
 import stages.sfm  # noqa: F401  (imports zlib before pycolmap: see stages/sfm/__init__.py)
-from bench.measure import peak_rss_mb
+from bench.measure import peak_rss_mb, write_result
 from pipeline.config import FarmmapConfig, field_config_path, load_config
 from pipeline.field import FieldConfig
 from pipeline.steps.common import SurveyRef
@@ -266,10 +265,8 @@ def main() -> None:
                   "max_ms": round(reloc["max_ms"], 1), "ok_fraction": round(reloc["ok_fraction"], 3),
                   "video_s": round(videos[longest][0], 2)},
         "threads": cfgs[naive_s].sfm.num_threads, "cpus": os.cpu_count(),
-        "load_avg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],  # before, after: others sharing the cores
-        "bench_s": round(time.perf_counter() - started, 1),
     }
-    (args.out / "camera.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_result(args.out, "camera", result, started, load_before)
 
 
 if __name__ == "__main__":

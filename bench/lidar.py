@@ -47,7 +47,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import json
 import multiprocessing
 import os
 import resource
@@ -58,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.measure import peak_rss_mb, proc_status
+from bench.measure import peak_rss_mb, proc_status, write_result
 
 # No farmmap import at module level: the kiss-icp twin's process imports this module and nothing of the pipeline
 # (pipeline.config alone pulls in open3d and pycolmap, ~400 MB), so that its peak memory is kiss-icp's own.
@@ -401,11 +400,8 @@ def main() -> None:
             "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
         },
         "simulate_s_untimed": _r(sim_s, 1),
-        "load_avg_1min": [_r(load_before, 2), _r(os.getloadavg()[0], 2)],  # before, after: others sharing the cores
-        "bench_s": _r(time.perf_counter() - started, 1),
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "lidar.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_result(args.out, "lidar", result, started, load_before)
 
 
 if __name__ == "__main__":

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import os
 import resource
+import time
 from pathlib import Path
+from typing import Any
 
 
 def proc_status(key: str) -> int | None:
@@ -12,8 +16,8 @@ def proc_status(key: str) -> int | None:
         for line in Path("/proc/self/status").read_text().splitlines():
             if line.startswith(key + ":"):
                 return int(line.split()[1])
-    except OSError:
-        pass
+    except OSError:  # no procfs (not Linux): the caller falls back to what getrusage gives
+        return None
     return None
 
 
@@ -24,3 +28,12 @@ def peak_rss_mb() -> float:
     if hwm_kb is None:
         hwm_kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return round(hwm_kb / 1024.0, 1)
+
+
+def write_result(out: Path, name: str, result: dict[str, Any], started: float, load_before: float) -> None:
+    """<out>/<name>.json: the result plus `load_avg_1min` (before, after: others sharing the cores) and `bench_s`
+    (wall seconds since `started`, a time.perf_counter())."""
+    result = {**result, "load_avg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
+              "bench_s": round(time.perf_counter() - started, 1)}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / f"{name}.json").write_text(json.dumps(result, indent=2) + "\n")

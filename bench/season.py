@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
-import json
 import multiprocessing
 import os
 import resource
@@ -41,6 +40,8 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from bench.measure import write_result
 
 FIELD = "demo"
 # (dates, survey seconds per date) per preset
@@ -240,11 +241,8 @@ def main() -> None:
         "lidar": args.lidar,
         "simulate_s_untimed": round(sim_s, 1),
         "cpus": os.cpu_count(),
-        "load_avg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],  # before, after: others sharing the cores
-        "bench_s": round(time.perf_counter() - started, 1),
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "season.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_result(args.out, "season", result, started, load_before)
 
 
 if __name__ == "__main__":
