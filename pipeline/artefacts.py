@@ -31,11 +31,13 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from pipeline.runlog import event
+
 
 # Bump a stage's number when its code changes what it writes (a stage absent here is at 1).
 # 2: sfm (ground-robot levelling, global BA at 50 % growth), camera_eval and lidar_eval (the map's own frame),
 #    trajectory (camera-map anchors), plants (soil model).
-STAGE_VERSIONS: dict[str, int] = {"sfm": 2, "camera_eval": 2, "trajectory": 2, "plants": 2, "lidar_eval": 2}
+STAGE_VERSIONS: dict[str, int] = {"sfm": 2, "camera_eval": 2, "trajectory": 3, "plants": 2, "lidar_eval": 2}
 
 
 def stage_key(stage: str, config: BaseModel | dict[str, Any] | None, inputs: dict[str, str]) -> str:
@@ -74,6 +76,13 @@ class WorkArea:
         path = self.root / f"{stage}-{key}"
         return StageResult(stage, key, path) if (path / "report.json").exists() else None
 
+    def cached(self, stage: str, key: str) -> StageResult | None:
+        """result(), for a step deciding whether to run: a hit is logged as reused (nothing recomputed)."""
+        done = self.result(stage, key)
+        if done is not None:
+            event("stage_reused", stage=stage, key=key, folder=str(done.path))
+        return done
+
     @contextmanager
     def writing(self, stage: str, key: str, config: BaseModel | None) -> Iterator[Path]:
         """A temporary folder to write a result into; renamed into place on success."""
@@ -82,6 +91,7 @@ class WorkArea:
             shutil.rmtree(stale, ignore_errors=True)
         tmp = self.root / f".tmp-{stage}-{key}-{uuid.uuid4().hex[:8]}"
         tmp.mkdir()
+        started = time.perf_counter()
         try:
             if config is not None:
                 (tmp / "config.json").write_text(json.dumps(config.model_dump(mode="json"), indent=2, sort_keys=True))
@@ -94,6 +104,8 @@ class WorkArea:
             else:
                 _fsync_tree(tmp)
                 os.replace(tmp, final)
+            event("stage_built", stage=stage, key=key, folder=str(final),
+                  seconds=round(time.perf_counter() - started, 3))
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

@@ -127,8 +127,8 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
 
     from workflows.partitions import partition_key
     from workflows.resources import FarmmapResource
-    from workflows.assets import lidar_assets, survey_assets, survey_checks
-    from workflows.run import materialize_survey
+    from workflows.assets import GRAPH_ASSETS, lidar_assets, survey_assets, survey_checks
+    from workflows.run import ensure_dagster_home, materialize_survey
 
     dt.date.fromisoformat(date)
     started = time.perf_counter()
@@ -140,10 +140,7 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
         console.print(f"{survey_path} is missing: simulating it first")
         simulate(field=field, out=surveys, dates=None, date=[date], seed=None, config=config, preset=preset, set_=set_)
     os.environ.setdefault("DAGSTER_HOME", str(Path("data/dagster").resolve()))
-    home = Path(os.environ["DAGSTER_HOME"])
-    home.mkdir(parents=True, exist_ok=True)
-    if not (home / "dagster.yaml").exists():  # sqlite storage under DAGSTER_HOME, no telemetry (offline)
-        (home / "dagster.yaml").write_text("telemetry:\n  enabled: false\n")
+    ensure_dagster_home(Path(os.environ["DAGSTER_HOME"]))
     resource = FarmmapResource(surveys_root=str(surveys), work_root=str(work), store_root=str(store),
                                config_files=[str(c) for c in config or []], preset=preset, overrides=list(set_ or []),
                                field_config=str(field_config) if field_config else None)
@@ -161,10 +158,16 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
         for label, assets in phases:
             selection = [a.key.to_user_string() for a in assets]
             keys = dg.AssetSelection.assets(*selection).upstream().resolve(survey_assets)
-            total = len(keys) + sum(k.asset_key in keys for c in survey_checks for k in c.check_keys)  # steps
+            ops = sum(len(list(a.node_def.iterate_node_defs())) - (a.node_def.name in GRAPH_ASSETS)
+                      for a in survey_assets if a.key in keys)  # a graph asset's ops, each SfM tile one more
+            total = ops + sum(k.asset_key in keys for c in survey_checks for k in c.check_keys)  # steps
             task = progress.add_task(f"{label} {key}", total=total)
+            seen_steps: set[str] = set()
 
-            def on_step(step: str, status: str, task=task, label=label) -> None:
+            def on_step(step: str, status: str, task=task, label=label, seen=seen_steps) -> None:
+                seen.add(step)
+                if len(seen) > progress.tasks[task].total:  # the tiles of a fanned-out SfM
+                    progress.update(task, total=len(seen))
                 progress.update(task, description=f"{label} {key}: {step} {status}", advance=1 if status == "done" else 0)
 
             outcome = materialize_survey(resource, key, instance, on_step=on_step, selection=selection)
@@ -336,26 +339,46 @@ def _quiet_libraries() -> None:
     pycolmap.logging.minloglevel = 1
 
 
-def main() -> None:
-    """Console entry point: project errors become one line and an exit code."""
-    _quiet_libraries()
+def _run_app() -> tuple[int, str | None]:
+    """Run the typer app; project errors become one line and an exit code: (code, that line)."""
     try:
         rc = app(standalone_mode=False)
-        sys.exit(rc if isinstance(rc, int) else 0)
+        return (rc if isinstance(rc, int) else 0), None
     except FarmmapError as exc:
         err_console.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
-        sys.exit(exc.exit_code)
+        return exc.exit_code, str(exc)
     except typer.Exit as exc:
-        sys.exit(exc.exit_code)
+        return exc.exit_code, None
     except Exception as exc:  # click's usage errors
         import click
 
         if isinstance(exc, click.exceptions.ClickException):
             exc.show()
-            sys.exit(exc.exit_code)
+            return exc.exit_code, exc.format_message()
         if isinstance(exc, click.exceptions.Abort):
-            sys.exit(130)
+            return 130, "aborted"
         raise
+
+
+def main() -> None:
+    """Console entry point: every command is logged as JSON lines (pipeline.runlog) and ends with a summary line.
+
+    The summary goes to stderr, so that commands printing JSON (localize, route, diff) stay parseable; a command
+    that fails prints only its one-line error, as bad input must.
+    """
+    from pipeline.runlog import run_log, summary_line
+
+    _quiet_libraries()
+    args = sys.argv[1:]
+    command = next((a for a in args if not a.startswith("-")), None)
+    if command is None or command not in {c.name or c.callback.__name__ for c in app.registered_commands} | {"config"} \
+            or any(a in ("--help", "-h") for a in args):
+        sys.exit(_run_app()[0])  # help and unknown commands: nothing to log
+    with run_log(command, args) as log:
+        log.exit_code, log.error = _run_app()
+    if log.exit_code == 0:  # a failure ends with its own one line (the log still records how it ended)
+        err_console.print(summary_line(log.summary(), "ok"), markup=False, highlight=False, soft_wrap=True)
+    sys.exit(log.exit_code)
 
 
 if __name__ == "__main__":

@@ -16,10 +16,12 @@ from pipeline.steps import (
     plants_step,
     publish_step,
     sfm_step,
+    sfm_tile_step,
     trajectory_step,
     validate_step,
 )
 from pipeline.checks import camera_failures
+from pipeline.steps.camera import sfm_pending_tiles
 from pipeline.steps.lidar import built_lidar
 from workflows.metadata import report_metadata
 from workflows.partitions import surveys
@@ -47,7 +49,7 @@ def keyframes(context: dg.AssetExecutionContext, farmmap: FarmmapResource,
     return _record(context, result, "survey has no camera")
 
 
-def _record(context: dg.AssetExecutionContext, result: StageResult | None, why: str) -> StageResult | None:
+def _record(context: dg.AssetExecutionContext | dg.OpExecutionContext, result: StageResult | None, why: str) -> StageResult | None:
     if result is None:
         context.add_output_metadata({"skipped": why})
         return None
@@ -55,11 +57,38 @@ def _record(context: dg.AssetExecutionContext, result: StageResult | None, why: 
     return result
 
 
-@dg.asset(partitions_def=surveys, group_name="camera", description="Metric, georegistered SfM of the keyframes (pycolmap).")
-def camera_sfm(context: dg.AssetExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
-               keyframes: StageResult | None) -> StageResult | None:
-    result = sfm_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested, keyframes)
+# SfM is a graph: features and matches with the tiles' plan, the mapper on each tile as a dynamic output (so that
+# tiles run on different workers under the cluster profile), then the merge and georegistration.
+@dg.op(out={"tiles": dg.DynamicOut()}, description="Features, matches and the mapper's tiles of the keyframes.")
+def sfm_plan(context: dg.OpExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+             keyframes: StageResult | None):
+    plan, pending = sfm_pending_tiles(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested,
+                                      keyframes)
+    for k in pending:
+        yield dg.DynamicOutput((plan, keyframes, k), output_name="tiles", mapping_key=f"tile_{k:03d}")
+
+
+@dg.op(description="The mapper on one tile of the plan.")
+def sfm_tile(context: dg.OpExecutionContext, farmmap: FarmmapResource, planned: tuple) -> StageResult:
+    plan, keyframes, k = planned
+    result = sfm_tile_step(farmmap.survey(context.partition_key), farmmap.config(), plan, keyframes, k)
+    context.add_output_metadata({"folder": str(result.path), **report_metadata(result.report())})
+    return result
+
+
+@dg.op(description="The tiles merged, scaled and georegistered into the camera map.")
+def sfm_merge(context: dg.OpExecutionContext, farmmap: FarmmapResource, survey_ingested: StageResult,
+              keyframes: StageResult | None, tiles: list) -> StageResult | None:
+    result = sfm_step(farmmap.survey(context.partition_key), farmmap.config(), survey_ingested, keyframes,
+                      tiles=tiles or None)
     return _record(context, result, "survey has no camera")
+
+
+@dg.graph_asset(partitions_def=surveys, group_name="camera",
+                description="Metric, georegistered SfM of the keyframes (pycolmap), its tiles fanned out.")
+def camera_sfm(survey_ingested: StageResult, keyframes: StageResult | None) -> StageResult | None:
+    tiles = sfm_plan(survey_ingested, keyframes)
+    return sfm_merge(survey_ingested, keyframes, tiles.map(sfm_tile).collect())
 
 
 @dg.asset(partitions_def=surveys, group_name="camera", description="mn-scaled mesh occupancy grids, directions, destinations.")
@@ -145,6 +174,7 @@ def map_version(context: dg.AssetExecutionContext, farmmap: FarmmapResource, sur
 
 
 camera_assets = [keyframes, camera_sfm, mesh_grid, camera_eval]
+GRAPH_ASSETS = {"camera_sfm"}  # assets made of several ops (the CLI counts their steps)
 lidar_assets = [lidar_trajectory, gpc, plants, lidar_eval]
 survey_assets = [survey_validated, survey_ingested, *camera_assets, *lidar_assets, map_version]
 survey_checks = [camera_accuracy]

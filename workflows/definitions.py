@@ -1,7 +1,8 @@
 """The Dagster definitions of farmmap: assets per survey date, sensor, schedule, resources.
 
 Load with `dagster dev -m workflows.definitions` or `dagster-daemon run -m workflows.definitions`.
-Folders come from FARMMAP_SURVEYS, FARMMAP_WORK and FARMMAP_STORE (defaults under data/).
+Folders come from FARMMAP_SURVEYS, FARMMAP_WORK and FARMMAP_STORE (defaults under data/), the config from
+FARMMAP_PRESET and FARMMAP_CONFIG (files, os.pathsep between), the executor from FARMMAP_PROFILE.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from pathlib import Path
 import dagster as dg
 
 from workflows.assets import lidar_assets, survey_assets, survey_checks
+from workflows.profiles import executor_def, load_profile
 from workflows.resources import FarmmapResource
 from workflows.sensors import build_schedule, build_sensor
 
@@ -22,6 +24,7 @@ def resource_from_env() -> FarmmapResource:
         work_root=os.environ.get("FARMMAP_WORK", "data/work"),
         store_root=os.environ.get("FARMMAP_STORE", "data/maps"),
         preset=os.environ.get("FARMMAP_PRESET") or None,
+        config_files=[f for f in os.environ.get("FARMMAP_CONFIG", "").split(os.pathsep) if f],
     )
 
 
@@ -35,7 +38,8 @@ lidar_job = dg.define_asset_job("lidar_survey", selection=dg.AssetSelection.asse
                                 description="Build the lidar map of one survey date (trajectory, G-PC, plants, evaluation).")
 
 
-def build_definitions(resource: FarmmapResource | None = None) -> dg.Definitions:
+def build_definitions(resource: FarmmapResource | None = None, profile: str | None = None) -> dg.Definitions:
+    """The definitions with the profile's executor (FARMMAP_PROFILE, default local: workflows.profiles)."""
     resource = resource or resource_from_env()
     root = Path(resource.surveys_root)
     return dg.Definitions(
@@ -45,7 +49,14 @@ def build_definitions(resource: FarmmapResource | None = None) -> dg.Definitions
         sensors=[build_sensor(map_job, root)],
         schedules=[build_schedule(map_job, root)],
         resources={"farmmap": resource},
+        executor=executor_def(load_profile(profile)),
     )
 
 
 defs = build_definitions()
+
+
+def map_survey_job() -> dg.JobDefinition:
+    """The refresh job as these definitions resolve it, with the profile's executor: what `dg.reconstructable`
+    takes, so that Celery workers rebuild the same job from this module."""
+    return defs.resolve_job_def("map_survey")

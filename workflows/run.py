@@ -7,12 +7,23 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import dagster as dg
 
+from pipeline import runlog
 from workflows.assets import survey_assets, survey_checks
 from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
+
+
+def ensure_dagster_home(home: Path, profile: str | None = None) -> None:
+    """Create DAGSTER_HOME with the profile's dagster.yaml (workflows.profiles) unless one is there (it is kept)."""
+    from workflows.profiles import instance_yaml, load_profile
+
+    home.mkdir(parents=True, exist_ok=True)
+    if not (home / "dagster.yaml").exists():
+        (home / "dagster.yaml").write_text(instance_yaml(load_profile(profile)))
 
 
 # Dagster's console logger prints every event at DEBUG; the CLI shows its own progress instead.
@@ -69,6 +80,7 @@ def materialize_survey(resource: FarmmapResource, key: str, instance: dg.Dagster
     if "error" in box:
         raise box["error"]  # type: ignore[misc]
     result = box["result"]
+    runlog.event("dagster_run", run_id=result.run_id, partition=key, success=bool(result.success))  # type: ignore[attr-defined]
     materialized: dict[str, dict[str, str]] = {}
     for event in result.get_asset_materialization_events():  # type: ignore[attr-defined]
         mat = event.step_materialization_data.materialization

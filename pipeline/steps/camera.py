@@ -25,45 +25,151 @@ def _rig(ingest: StageResult) -> dict[str, NDArray[np.float64]]:
 
 
 
-def sfm_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyframes: StageResult | None) -> StageResult | None:
-    """Keyframes -> SfM with pycolmap, georegistered to GNSS in field ENU (or scaled by odometry, or flagged)."""
-    from stages.sfm import keyframe_rows, read_keyframes, run_sfm, write_model
+def _sfm_inputs(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult) -> dict[str, object]:
+    """GNSS in field ENU, odometry and the rig's lever arms: what georegistration and the matching priors take."""
+    inputs: dict[str, object] = {}
+    if (ingest.path / "gnss_enu.csv").exists():
+        rows = read_csv(ingest.path / "gnss_enu.csv")
+        h_acc = np.array([float(r["h_acc_m"]) for r in rows])
+        inputs = dict(gnss_t=np.array([float(r["t"]) for r in rows]),
+                      gnss_enu=np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows]),
+                      gnss_sigma=np.where(np.isfinite(h_acc), h_acc, config.sfm.gnss_default_sigma_m))
+    rig = _rig(ingest)
+    if "camera" in rig:  # base_link origin in the camera frame: odometry distances are base_link distances
+        inputs["base_in_cam"] = np.linalg.inv(rig["camera"])[:3, 3]
+        if "gnss" in rig and "gnss_t" in inputs:  # antenna in the camera frame: the GNSS lever arm
+            inputs["lever_arm_cam"] = (np.linalg.inv(rig["camera"]) @ rig["gnss"][:, 3])[:3]
+    odo = open_survey(ref.path, config.validate_, validate=False).odometry()
+    if odo is not None:  # metric scale, with GNSS too (config.sfm.scale_source): GNSS bias distorts a free Sim3 scale
+        steps = np.hypot(np.diff(odo.x), np.diff(odo.y))
+        inputs.update(odom_t=np.asarray(odo.t), odom_distance_m=np.concatenate([[0.0], np.cumsum(steps)]),
+                      odom_xy=np.column_stack([odo.x, odo.y]))
+    return inputs
+
+
+def _plan_of(plan: StageResult, keyframes: StageResult) -> "SfmPlan":
+    from stages.sfm import SfmPlan
+    from stages.sfm.io import read_keyframes
+
+    return SfmPlan.from_json(json.loads((plan.path / "plan.json").read_text()), plan.path / "colmap" / "database.db",
+                             read_keyframes(keyframes.path).image_dir)
+
+
+def sfm_plan_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
+                  keyframes: StageResult | None) -> StageResult | None:
+    """Features and matches of the keyframes (one database, GNSS-spatial loop pairs) and the mapper's tiles."""
+    from stages.sfm import keyframe_priors, read_keyframes
+    from stages.sfm.reconstruct import plan
+
+    if keyframes is None:
+        return None
+    work = ref.work()
+    key = stage_key("sfm_plan", config.sfm, {"ingest": ingest.ref, "keyframes": keyframes.ref})
+    if (done := work.cached("sfm_plan", key)) is not None:
+        return done
+    started = time.perf_counter()
+    kf = read_keyframes(keyframes.path)
+    inputs = _sfm_inputs(ref, config, ingest)
+    positions, sigmas = keyframe_priors(kf, config.sfm, inputs.get("gnss_t"), inputs.get("gnss_enu"),  # type: ignore[arg-type]
+                                        inputs.get("gnss_sigma"))  # type: ignore[arg-type]
+    calibration = open_survey(ref.path, config.validate_, validate=False).calibration
+    with work.writing("sfm_plan", key, config.sfm) as out:
+        sfm_plan = plan(kf.image_dir, kf.names, out / "colmap", config.sfm, calibration, positions, sigmas)
+        (out / "plan.json").write_text(json.dumps(sfm_plan.to_json(), indent=1, default=str))
+        write_report(out, {"keyframes": len(sfm_plan.names), "tiles": len(sfm_plan.tiles),
+                           "tile_keyframes": [len(t) for t in sfm_plan.tiles], **sfm_plan.report,
+                           "timings_s": sfm_plan.timings, "warnings": sfm_plan.warnings}, started)
+    return work.result("sfm_plan", key)
+
+
+def sfm_tile_step(ref: SurveyRef, config: FarmmapConfig, plan: StageResult, keyframes: StageResult,
+                  tile: int) -> StageResult:
+    """The mapper on one tile of the plan, on its own copy of the database (tiles may run on different workers)."""
+    import shutil
+
+    from stages.sfm import write_model
+    from stages.sfm.reconstruct import map_plan_tile
+
+    work = ref.work()
+    key = stage_key("sfm_tile", config.sfm, {"plan": plan.ref, "tile": tile})
+    if (done := work.cached("sfm_tile", key)) is not None:
+        return done
+    started = time.perf_counter()
+    sfm_plan = _plan_of(plan, keyframes)
+    with work.writing("sfm_tile", key, config.sfm) as out:
+        database = out / "database.db"
+        shutil.copyfile(sfm_plan.database_path, database)
+        model, info = map_plan_tile(sfm_plan, tile, out / "mapper", config.sfm, database_path=database)
+        database.unlink()  # the mapper's own copy: the plan keeps the database
+        shutil.rmtree(out / "mapper", ignore_errors=True)  # its tries; the largest model is written below
+        if model is not None:
+            write_model(model, out / "model")
+        write_report(out, {"tile": tile, "model": model is not None, "info": info}, started)
+    result = work.result("sfm_tile", key)
+    assert result is not None
+    return result
+
+
+def sfm_pending_tiles(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
+                      keyframes: StageResult | None) -> tuple[StageResult | None, list[int]]:
+    """The plan and the tiles its mapper still has to run: none when the SfM result is built or there is no camera."""
+    if keyframes is None:
+        return None, []
+    key = stage_key("sfm", config.sfm, {"ingest": ingest.ref, "keyframes": keyframes.ref})
+    if ref.work().result("sfm", key) is not None:
+        return None, []
+    plan = sfm_plan_step(ref, config, ingest, keyframes)
+    assert plan is not None
+    return plan, list(range(int(plan.report()["tiles"])))
+
+
+def sfm_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyframes: StageResult | None,
+             tiles: list[StageResult] | None = None) -> StageResult | None:
+    """Keyframes -> SfM with pycolmap, georegistered to GNSS in field ENU (or scaled by odometry, or flagged).
+
+    sfm_plan_step, sfm_tile_step per tile (here in turn, unless `tiles` brings them: the Dagster asset fans them
+    out), then the tiles merged and georegistered. Every tile model is read back from its result, so the map is
+    the same wherever the tiles ran.
+    """
+    import shutil
+
+    import pycolmap
+
+    from stages.sfm import keyframe_rows, read_keyframes, scale_and_georegister, write_model
     from stages.sfm.io import KEYFRAMES_CSV_HEADER
+    from stages.sfm.reconstruct import finish
 
     if keyframes is None:
         return None
     work = ref.work()
     key = stage_key("sfm", config.sfm, {"ingest": ingest.ref, "keyframes": keyframes.ref})
-    if (done := work.result("sfm", key)) is not None:
+    if (done := work.cached("sfm", key)) is not None:
         return done
     started = time.perf_counter()
-    survey = open_survey(ref.path, config.validate_, validate=False)
+    plan = sfm_plan_step(ref, config, ingest, keyframes)
+    assert plan is not None
+    sfm_plan = _plan_of(plan, keyframes)
+    if tiles is None:
+        tiles = [sfm_tile_step(ref, config, plan, keyframes, k) for k in range(len(sfm_plan.tiles))]
+    tiles = sorted(tiles, key=lambda r: int(r.report()["tile"]))
+    if [int(r.report()["tile"]) for r in tiles] != list(range(len(sfm_plan.tiles))):
+        raise RuntimeError(f"sfm of {ref.date}: tiles {[r.report()['tile'] for r in tiles]} do not cover the plan's "
+                           f"{len(sfm_plan.tiles)}")
+    models = [pycolmap.Reconstruction(str(r.path / "model")) if r.report()["model"] else None for r in tiles]
     kf = read_keyframes(keyframes.path)
-    gnss = {}
-    if (ingest.path / "gnss_enu.csv").exists():
-        rows = read_csv(ingest.path / "gnss_enu.csv")
-        h_acc = np.array([float(r["h_acc_m"]) for r in rows])
-        gnss = dict(gnss_t=np.array([float(r["t"]) for r in rows]),
-                    gnss_enu=np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows]),
-                    gnss_sigma=np.where(np.isfinite(h_acc), h_acc, config.sfm.gnss_default_sigma_m))
-    rig = _rig(ingest)
-    if "camera" in rig:  # base_link origin in the camera frame: odometry distances are base_link distances
-        gnss["base_in_cam"] = np.linalg.inv(rig["camera"])[:3, 3]
-        if "gnss" in rig and "gnss_t" in gnss:  # antenna in the camera frame: the GNSS lever arm
-            gnss["lever_arm_cam"] = (np.linalg.inv(rig["camera"]) @ rig["gnss"][:, 3])[:3]
-    odo = survey.odometry()
-    if odo is not None:  # metric scale, with GNSS too (config.sfm.scale_source): GNSS bias distorts a free Sim3 scale
-        steps = np.hypot(np.diff(odo.x), np.diff(odo.y))
-        gnss.update(odom_t=np.asarray(odo.t), odom_distance_m=np.concatenate([[0.0], np.cumsum(steps)]),
-                    odom_xy=np.column_stack([odo.x, odo.y]))
     with work.writing("sfm", key, config.sfm) as out:
-        run = run_sfm(kf, out / "colmap", config.sfm, survey.calibration, **gnss)
+        (out / "colmap").mkdir()
+        shutil.copyfile(sfm_plan.database_path, out / "colmap" / "database.db")  # the relocaliser's features
+        sfm_plan.database_path = out / "colmap" / "database.db"
+        model = finish(sfm_plan, models, [r.report()["info"] for r in tiles], out / "colmap", config.sfm)
+        run = scale_and_georegister(model, kf, config.sfm, **_sfm_inputs(ref, config, ingest))  # type: ignore[arg-type]
         write_model(run.model.reconstruction, out / "sfm")
         write_csv(out / "keyframes.csv", list(KEYFRAMES_CSV_HEADER),
                   keyframe_rows(run.model.reconstruction, kf.times, ref.date))
         report = run.report()
         report["registered_fraction"] = round(len(run.model.registered) / max(len(kf.names), 1), 4)
         report["keyframes_in"] = len(kf.names)
+        report["plan"], report["tile_results"] = plan.ref, [r.ref for r in tiles]
         write_report(out, report, started)
     return work.result("sfm", key)
 
@@ -96,7 +202,7 @@ def grid_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: S
         return None
     work = ref.work()
     key = stage_key("grid", config.grid, {"sfm": sfm.ref, "ingest": ingest.ref})
-    if (done := work.result("grid", key)) is not None:
+    if (done := work.cached("grid", key)) is not None:
         return done
     started = time.perf_counter()
     field = field_of(ingest)
@@ -155,7 +261,7 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     ev = config.evaluate
     key = stage_key("camera_eval", {"reloc": config.reloc.model_dump(mode="json"), "query_frame": ev.query_frame,
                                     "local_sigma_m": ev.local_sigma_m}, {"sfm": sfm.ref, "grid": grid.ref})
-    if (done := work.result("camera_eval", key)) is not None:
+    if (done := work.cached("camera_eval", key)) is not None:
         return done
     started = time.perf_counter()
     T_base_cam = _rig(ingest)["camera"]

@@ -28,6 +28,7 @@ from pipeline.artefacts import StageResult
 from pipeline.config import FarmmapConfig
 from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
 from pipeline.store import MapStore
+from pipeline.runlog import event
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
@@ -304,6 +305,9 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
 
     field = field_of(ingest)
     if field.origin is None or not field.referenced or grid is None or sfm is None or keyframes is None:
+        missing = [n for n, r in (("grid", grid), ("sfm", sfm), ("keyframes", keyframes)) if r is None]
+        event("publish_skipped", date=ref.date, reason=("the field has no georeferenced origin" if not missing
+                                                        else f"no {', '.join(missing)} result"))
         return None
     from pipeline import geodesy
 
@@ -315,6 +319,7 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
                                                "parent": parent.name if parent else None}, sort_keys=True).encode()).hexdigest()
     latest = store.latest(ref.field)
     if latest is not None and any(v.name == latest and v.inputs_sha256 == inputs_sha256 for v in store.versions(ref.field)):
+        event("publish_skipped", date=ref.date, version=latest, reason=f"nothing changed since {latest}")
         return latest  # nothing changed since LATEST was published (the store checks again under its lock)
     merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants)
     with tempfile.TemporaryDirectory(prefix="farmmap-publish-") as tmp:
@@ -368,4 +373,7 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         fields = {"dates": dates, "origin": field.origin.model_dump(), "utm_epsg": frame.utm_epsg,
                   "config_sha256": config.sha256(), "code_version": code_version(), "metrics": metrics,
                   "inputs_sha256": inputs_sha256}
-        return store.publish(ref.field, staging, fields, parent=parent.name if parent else None)
+        version = store.publish(ref.field, staging, fields, parent=parent.name if parent else None)
+    event("version_published", date=ref.date, version=version, parent=parent.name if parent else None,
+          folder=store.version_path(ref.field, version))
+    return version

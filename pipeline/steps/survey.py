@@ -42,7 +42,7 @@ def ingest_step(ref: SurveyRef, config: FarmmapConfig, survey_key: str) -> Stage
     """Bring the survey's streams into field ENU and summarise them."""
     work = ref.work()
     key = stage_key("ingest", config.ingest, {"survey": survey_key})
-    if (done := work.result("ingest", key)) is not None:
+    if (done := work.cached("ingest", key)) is not None:
         return done
     started = time.perf_counter()
     survey = open_survey(ref.path, config.validate_, validate=False)
@@ -89,7 +89,7 @@ def keyframes_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     """Select keyframes from the survey video and write them as PNG with keyframes.csv."""
     work = ref.work()
     key = stage_key("keyframes", config.keyframes, {"ingest": ingest.ref})
-    if (done := work.result("keyframes", key)) is not None:
+    if (done := work.cached("keyframes", key)) is not None:
         return done
     survey = open_survey(ref.path, config.validate_, validate=False)
     if not survey.has_camera:

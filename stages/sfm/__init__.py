@@ -21,14 +21,14 @@ from stages.sfm.drift import correct_scale_drift
 from stages.sfm.errors import SfmError
 from stages.sfm.georegister import GeoregResult, georegister, not_georegistered, odometry_scale
 from stages.sfm.io import Keyframes, KeyframePose, keyframe_poses, keyframe_rows, read_keyframes, write_model
-from stages.sfm.reconstruct import SfmModel, model_stats, naive_reconstruction, reconstruct
-from stages.sfm.run import SfmRun, run_sfm
+from stages.sfm.reconstruct import SfmModel, SfmPlan, model_stats, naive_reconstruction, reconstruct
+from stages.sfm.run import SfmRun, keyframe_priors, run_sfm, scale_and_georegister
 from stages.sfm.sim3 import RobustFit, Similarity, robust_sim3, umeyama
 from stages.sfm.tiles import merge_tiles, split_tiles
 
 __all__ = [
     "GeoregResult", "KeyframePose", "Keyframes", "RobustFit", "SfmConfig", "SfmError", "SfmModel", "SfmRun",
     "Similarity", "correct_scale_drift", "georegister", "keyframe_poses", "keyframe_rows", "merge_tiles", "model_stats",
-    "naive_reconstruction", "not_georegistered", "odometry_scale", "read_keyframes", "reconstruct",
-    "robust_sim3", "run_sfm", "split_tiles", "umeyama", "write_model",
+    "keyframe_priors", "naive_reconstruction", "not_georegistered", "odometry_scale", "read_keyframes", "reconstruct",
+    "robust_sim3", "run_sfm", "scale_and_georegister", "SfmPlan", "split_tiles", "umeyama", "write_model",
 ]

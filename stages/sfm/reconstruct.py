@@ -1,10 +1,11 @@
 """Keyframes -> SfM model: features, matching, mapper per tile, merge (pycolmap 4.2.1).
 
-`reconstruct` is the stage's work: one COLMAP database for the survey (features
-and matches computed once, linear in its length), then the mapper on each tile
-of consecutive keyframes (`IncrementalPipelineOptions.image_names` restricts it),
-then the tiles merged (tiles.py). The caller owns `work_dir` (database, per-tile
-models); nothing else is written.
+`reconstruct` is the stage's work, in three parts that may run in different
+processes: `plan` (one COLMAP database for the survey, features and matches
+computed once, linear in its length, and the tiles of consecutive keyframes),
+`map_plan_tile` (the mapper on one tile: `IncrementalPipelineOptions.image_names`
+restricts it) and `finish` (the tiles merged, tiles.py). The caller owns
+`work_dir` (database, per-tile models); nothing else is written.
 
 `naive_reconstruction` is the exhaustive-matching baseline for benchmarks only.
 """
@@ -76,15 +77,40 @@ def _check_names(names: Sequence[str], min_keyframes: int) -> list[str]:
     return names
 
 
-def reconstruct(image_dir: Path, names: Sequence[str], work_dir: Path, config: SfmConfig,
-                calibration: Calibration | None = None,
-                positions_enu: Mapping[str, NDArray[np.float64]] | None = None,
-                position_sigma_m: Mapping[str, float] | None = None) -> SfmModel:
-    """SfM of the keyframes `names` (files in image_dir, capture order) -> the largest model, in SfM units.
+@dataclass(eq=False)
+class SfmPlan:
+    """The survey's features and matches in one database, and the tiles the mapper runs on (JSON-able but paths)."""
+
+    database_path: Path
+    image_dir: Path
+    names: list[str]  # every keyframe given, capture order
+    tiles: list[list[str]]  # consecutive usable keyframes, neighbours overlapping
+    refine: bool
+    calibrated: bool
+    report: dict[str, object]  # matching, pose_priors
+    timings: dict[str, float]
+    warnings: list[str]
+
+    def to_json(self) -> dict[str, object]:
+        return {"names": self.names, "tiles": self.tiles, "refine": self.refine, "calibrated": self.calibrated,
+                "report": self.report, "timings": self.timings, "warnings": self.warnings}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, object], database_path: Path, image_dir: Path) -> "SfmPlan":
+        return cls(database_path, image_dir, list(data["names"]), [list(t) for t in data["tiles"]],  # type: ignore[arg-type]
+                   bool(data["refine"]), bool(data["calibrated"]), dict(data["report"]),  # type: ignore[arg-type]
+                   dict(data["timings"]), list(data["warnings"]))  # type: ignore[arg-type]
+
+
+def plan(image_dir: Path, names: Sequence[str], work_dir: Path, config: SfmConfig,
+         calibration: Calibration | None = None,
+         positions_enu: Mapping[str, NDArray[np.float64]] | None = None,
+         position_sigma_m: Mapping[str, float] | None = None) -> SfmPlan:
+    """Features and matches of the keyframes into work_dir/database.db, and the tiles: everything before the mapper.
 
     positions_enu (name -> (3,) ENU metres, e.g. GNSS interpolated at each
     keyframe's time) turns on GNSS-spatial loop matching; they do not scale the
-    model (georegister does). Raises SfmError when there is no model.
+    model (georegister does). Raises SfmError when no model can come of it.
     """
     names = _check_names(names, config.min_model_keyframes)
     work_dir.mkdir(parents=True, exist_ok=True)
@@ -115,27 +141,42 @@ def reconstruct(image_dir: Path, names: Sequence[str], work_dir: Path, config: S
     if not matching["verified_pairs"]:
         raise SfmError(f"no keyframe pair passed geometric verification among {len(usable)} keyframes: "
                        "too little texture or overlap")
-
-    t0 = time.perf_counter()
     tiles = split_tiles(usable, config.tile_keyframes, config.tile_overlap)
-    models: list[pycolmap.Reconstruction | None] = []
-    tile_reports: list[dict[str, object]] = []
-    for k, tile in enumerate(tiles):
-        tile_model, info = map_tile(database_path, image_dir, tile, work_dir / "tiles" / f"{k:03d}", config, refine,
-                                    calibration is not None)
-        models.append(tile_model)
-        tile_reports.append({"keyframes": len(tile), "registered": tile_model.num_reg_images() if tile_model else 0,
-                             **info})
-    timings["mapping_s"] = round(time.perf_counter() - t0, 3)
+    return SfmPlan(database_path, image_dir, names, tiles, refine, calibration is not None,
+                   {"matching": matching, "pose_priors": n_priors}, timings, warnings)
+
+
+def map_plan_tile(sfm_plan: SfmPlan, k: int, out_dir: Path, config: SfmConfig,
+                  database_path: Path | None = None) -> tuple[pycolmap.Reconstruction | None, dict[str, object]]:
+    """The mapper on tile k of the plan, writing under out_dir: its model (None if none) and its report row.
+
+    Tiles are independent of each other, so they may run in any order or in different processes (each with
+    its own copy of the database: `database_path`).
+    """
+    t0 = time.perf_counter()
+    tile = sfm_plan.tiles[k]
+    model, info = map_tile(database_path or sfm_plan.database_path, sfm_plan.image_dir, tile, out_dir, config,
+                           sfm_plan.refine, sfm_plan.calibrated)
+    return model, {"keyframes": len(tile), "registered": model.num_reg_images() if model else 0, **info,
+                   "seconds": round(time.perf_counter() - t0, 3)}
+
+
+def finish(sfm_plan: SfmPlan, models: Sequence[pycolmap.Reconstruction | None], tile_reports: Sequence[dict[str, object]],
+           work_dir: Path, config: SfmConfig) -> SfmModel:
+    """The tiles' models merged (work_dir/merged) into the survey's largest model. Raises SfmError when none."""
+    names, timings, warnings = sfm_plan.names, dict(sfm_plan.timings), list(sfm_plan.warnings)
+    n_usable = len({n for tile in sfm_plan.tiles for n in tile})
+    timings["mapping_s"] = round(sum(float(r.get("seconds", 0.0)) for r in tile_reports), 3)  # type: ignore[arg-type]
     if all(m is None for m in models):
-        raise SfmError(f"no initial pair found among {len(usable)} keyframes: too little parallax/texture "
+        raise SfmError(f"no initial pair found among {n_usable} keyframes: too little parallax/texture "
                        f"(static camera, or pure rotation)")
-    report: dict[str, object] = {"matching": matching, "tiles": tile_reports, "pose_priors": n_priors}
-    if len(tiles) == 1:
+    report: dict[str, object] = {**sfm_plan.report, "tiles": list(tile_reports)}
+    if len(models) == 1:
         rec = models[0]
     else:
         t0 = time.perf_counter()
-        rec, merge_report = merge_tiles(models, tiles, database_path, image_dir, work_dir / "merged", config, refine)
+        rec, merge_report = merge_tiles(models, sfm_plan.tiles, sfm_plan.database_path, sfm_plan.image_dir,
+                                        work_dir / "merged", config, sfm_plan.refine)
         timings["merge_s"] = round(time.perf_counter() - t0, 3)
         report["merge"] = merge_report
         warnings.extend(merge_report.get("warnings", []))  # type: ignore[arg-type]
@@ -150,6 +191,20 @@ def reconstruct(image_dir: Path, names: Sequence[str], work_dir: Path, config: S
     report["timings_s"] = timings
     report["stats"] = result.stats()
     return result
+
+
+def reconstruct(image_dir: Path, names: Sequence[str], work_dir: Path, config: SfmConfig,
+                calibration: Calibration | None = None,
+                positions_enu: Mapping[str, NDArray[np.float64]] | None = None,
+                position_sigma_m: Mapping[str, float] | None = None) -> SfmModel:
+    """SfM of the keyframes `names` (files in image_dir, capture order) -> the largest model, in SfM units.
+
+    plan, then the mapper on each tile in turn (work_dir/tiles/<k>), then finish; the Dagster asset runs the
+    same three as separate steps, the tiles fanned out. Raises SfmError when there is no model.
+    """
+    sfm_plan = plan(image_dir, names, work_dir, config, calibration, positions_enu, position_sigma_m)
+    mapped = [map_plan_tile(sfm_plan, k, work_dir / "tiles" / f"{k:03d}", config) for k in range(len(sfm_plan.tiles))]
+    return finish(sfm_plan, [m for m, _ in mapped], [r for _, r in mapped], work_dir, config)
 
 
 def naive_reconstruction(image_dir: Path, names: Sequence[str], work_dir: Path, config: SfmConfig,
