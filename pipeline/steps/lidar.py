@@ -5,6 +5,8 @@ Decisions made here (tell the stage owners, not the stages):
   times. Only 2-D scans: keys are the wheel odometry times thinned to >= 0.1 s, fused with GNSS (no kiss-icp).
   With a camera map (the sfm result), its keyframe times join the keys and its base_link increments
   (keyframes.csv camera-to-world @ inv(rig.json "camera")) enter the fusion as between-factors.
+  With trajectory.lanes.enabled the sweeps are read a second time per round: the lanes' clouds by the fused
+  trajectory, registered onto each other (stages.trajectory.lanes), give loop closures, and the graph is solved again.
 - G-PC: every sweep (3-D and 2-D) goes through stages.trajectory.assemble_pushbroom, which places each point by the
   fused pose at its own firing time (the deskew, in field ENU) with the mount of rig.json; its range limits
   (trajectory.pushbroom) apply to the 3-D sweeps too. Each chunk is voxel-downsampled (open3d) at half the G-PC
@@ -148,7 +150,7 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         return None
     work = ref.work()
     key = trajectory_key(config, ingest, sfm)
-    if (done := work.result("trajectory", key)) is not None:
+    if (done := work.cached("trajectory", key)) is not None:
         return done
     started = time.perf_counter()
     rig, wheel, gnss = _rig(ingest), survey.odometry(), gnss_fixes(ingest, config)
@@ -176,9 +178,22 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     camera = _camera_trajectory(sfm, rig)
     if camera is not None:
         keys = keys_with_keyframes(keys, camera.t)
-    fused = fuse_trajectory(keys, config.trajectory, lidar=lidar, T_base_lidar=rig[sensor].T_base_sensor if sensor else None,
-                            wheel=wheel, gnss=gnss, gnss_lever_arm=rig["gnss"].T_base_sensor[:3, 3] if "gnss" in rig else None,
-                            camera=camera)
+    def fuse(loop_closures=None):
+        return fuse_trajectory(keys, config.trajectory, lidar=lidar, T_base_lidar=rig[sensor].T_base_sensor if sensor else None,
+                               wheel=wheel, gnss=gnss, gnss_lever_arm=rig["gnss"].T_base_sensor[:3, 3] if "gnss" in rig else None,
+                               camera=camera, loop_closures=loop_closures)
+    fused = fuse()
+    lanes_report: list[dict] = []
+    if config.trajectory.lanes.enabled:  # cross-lane consistency: lane clouds registered, loop closures, solved again
+        from stages.trajectory.lanes import cross_lane_factors
+
+        for _ in range(config.trajectory.lanes.iterations):
+            lf = cross_lane_factors(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(), fused, rig,
+                                    keys, config.trajectory)
+            lanes_report.append(lf.report)
+            if not lf.factors:
+                break
+            fused = fuse(lf.factors)
     P, q = fused.T_world_base[:, :3, 3], _quat_wxyz(fused.T_world_base[:, :3, :3])
     with work.writing("trajectory", key, config.trajectory) as out:
         write_csv(out / "trajectory.csv", TRAJECTORY_HEADER,
@@ -189,7 +204,8 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         report = {"sweeps": dict(counts), "odometry_sensor": sensor, "source": "+".join(sources),
                   "camera_keyframes": 0 if camera is None else len(camera),
                   "n_keys": len(keys), "n_wheel": 0 if wheel is None else len(wheel.t), "n_gnss": 0 if gnss is None else len(gnss),
-                  "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o}
+                  "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o,
+                  "lanes": lanes_report}
         write_report(out, report, started)
     return work.result("trajectory", key)
 
@@ -211,7 +227,7 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
         return None
     work = ref.work()
     key = gpc_key(config, ingest, trajectory)
-    if (done := work.result("gpc", key)) is not None:
+    if (done := work.cached("gpc", key)) is not None:
         return done
     started = time.perf_counter()
     survey = open_survey(ref.path, config.validate_, validate=False)
@@ -257,7 +273,7 @@ def plants_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, gpc:
         return None
     work = ref.work()
     key = plants_key(config, ingest, gpc)
-    if (done := work.result("plants", key)) is not None:
+    if (done := work.cached("plants", key)) is not None:
         return done
     started = time.perf_counter()
     report: dict[str, object] = {}
@@ -403,7 +419,7 @@ def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, 
         return None
     work = ref.work()
     key = lidar_eval_key(config, trajectory, plants, gpc)
-    if (done := work.result("lidar_eval", key)) is not None:
+    if (done := work.cached("lidar_eval", key)) is not None:
         return done
     started = time.perf_counter()
     from stages.sfm.sim3 import Similarity

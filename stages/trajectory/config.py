@@ -298,6 +298,65 @@ class PushbroomConfig(BaseModel):
     )
 
 
+class LanesConfig(BaseModel):
+    """Cross-lane consistency (stages.trajectory.lanes): the clouds of neighbouring lanes registered onto each other
+    and fed back into the fusion graph as loop closures."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(
+        True,
+        description="Register each lane's cloud (straight runs between U-turns) onto the other lanes and add the "
+                    "corrections to the fusion graph as robust between-factors, then solve again. Demo date "
+                    "2018-05-04: the lanes' clouds disagree by 3-5 cm across and 1-3 cm up with the camera-map "
+                    "anchors alone (the ground gets two layers, plants double: 812 found against 83).",
+    )
+    window_s: float = Field(2.0, gt=0, description="Window of the heading rate and speed that find the straight runs.")
+    max_yaw_rate_rad_s: float = Field(
+        0.03, gt=0, description="A straight run turns slower than this (a U-turn of pi in ~15 s turns at ~0.2).")
+    min_speed_m_s: float = Field(0.05, ge=0, description="A straight run moves faster than this.")
+    min_length_m: float = Field(3.0, gt=0, description="Straight runs shorter than this are not lanes.")
+    chunk_m: float = Field(
+        4.0, gt=0,
+        description="Each lane is registered in chunks of about this length along the track, so that an error that "
+                    "changes along the lane (tilt, drift) gets its own correction.",
+    )
+    max_range_m: float = Field(
+        8.0, gt=0, description="Only points this close to their sensor build the lane clouds (the far ones depend "
+                               "most on heading and tilt).")
+    voxel_m: float = Field(0.04, gt=0, description="Voxel edge of the lane clouds (open3d voxel_down_sample).")
+    max_lane_distance_m: float = Field(
+        3.0, gt=0, description="Lanes whose lines lie farther apart than this are not registered onto each other.")
+    icp_distances_m: list[float] = Field(
+        default_factory=lambda: [0.2, 0.1, 0.05],
+        min_length=1,
+        description="Point-to-plane ICP correspondence distances, coarse to fine (open3d registration_icp with a "
+                    "Tukey loss of the same width); the first also bounds the overlap.",
+    )
+    icp_iterations: int = Field(20, ge=1, description="ICP iterations per correspondence distance.")
+    normal_radius_m: float = Field(0.1, gt=0, description="Radius of the target normals of the point-to-plane ICP.")
+    min_overlap_points: int = Field(2000, ge=10, description="A chunk with fewer points in the overlap is not used.")
+    min_fitness: float = Field(
+        0.3, ge=0, le=1, description="A registration whose open3d fitness (inlier share of the overlap) is below this "
+                                     "is not used.")
+    max_correction_m: float = Field(0.3, gt=0, description="A correction larger than this is not used (a wrong match).")
+    max_correction_rad: float = Field(0.05, gt=0, description="A correction turning more than this is not used.")
+    key_step: int = Field(2, ge=1, description="Every key_step-th key of a registered chunk gets a loop closure.")
+    factor_sigma_m: float = Field(
+        0.005, gt=0,
+        description="Translation sigma of a cross-lane loop closure. Well below the camera-map prior's "
+                    "(camera_prior_sigma_m): those priors are correlated within a lane and pull it back.",
+    )
+    factor_sigma_rad: float = Field(0.002, gt=0, description="Rotation sigma of a cross-lane loop closure.")
+    kernel: Kernel = Field("huber", description="Robust kernel of the cross-lane loop closures.")
+    kernel_k: float = Field(1.345, gt=0, description="Kernel width in sigmas.")
+    iterations: int = Field(
+        1, ge=1, le=5,
+        description="Rounds of lane clouds -> registration -> fusion; each round registers the clouds of the "
+                    "previous round's trajectory.",
+    )
+
+
 class TrajectoryConfig(BaseModel):
     """The lidar trajectory: kiss-icp odometry, degeneracy, fusion with wheel odometry and GNSS, pushbroom assembly."""
 
@@ -322,6 +381,7 @@ class TrajectoryConfig(BaseModel):
     )
     fusion: FusionConfig = Field(default_factory=FusionConfig, description="The gtsam fusion graph.")
     pushbroom: PushbroomConfig = Field(default_factory=PushbroomConfig, description="2-D pushbroom assembly.")
+    lanes: LanesConfig = Field(default_factory=LanesConfig, description="Cross-lane consistency of the lidar map.")
 
     @field_validator("kiss_icp")
     @classmethod

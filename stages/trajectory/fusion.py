@@ -19,6 +19,7 @@ graph can be written as g2o); gtsam's Pose3 tangent is [rotation, translation]:
   the nearest key, the fix moved by the initial guess's motion over the gap;
 - level: AttitudeFactorPose3 on every key (body up = ENU up, level_sigma_rad), the
   only absolute roll/pitch information without an IMU;
+- loop closures (optional): BetweenFactorPose3 between keys of different lanes (lanes.cross_lane_factors);
 - robust kernels via gtsam.noiseModel.Robust.Create (Cauchy/Huber/Tukey).
 Solved with gtsam.LevenbergMarquardtOptimizer; gtsam.Marginals summarises the
 uncertainty. The odometry frame is aligned to ENU by the GNSS factors (the
@@ -208,7 +209,8 @@ def _initial(t_keys: F64, lidar_f: list, wheel_f: list, camera_f: list, gnss: Gn
 
 def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryResult | None = None,
                     T_base_lidar: F64 | None = None, wheel: Odometry | None = None, gnss: GnssEnu | None = None,
-                    gnss_lever_arm: F64 | None = None, camera: Trajectory | None = None) -> FusedTrajectory:
+                    gnss_lever_arm: F64 | None = None, camera: Trajectory | None = None,
+                    loop_closures: list[tuple[int, int, F64, F64]] | None = None) -> FusedTrajectory:
     """Fused base_link trajectory in ENU at t_keys (M,) (e.g. the lidar sweep times, or decimated odometry times).
 
     lidar + T_base_lidar (4, 4): kiss_icp_odometry's result and the lidar mount.
@@ -216,6 +218,8 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
     gnss_lever_arm (3,): antenna position in base_link (rig.yaml), default the origin.
     camera: base_link poses of the camera map at its keyframe times (camera.camera_base_trajectory); only
     keyframes that are keys (camera.keys_with_keyframes) give factors, and only its relative motion is used.
+    loop_closures: (key a, key b, T_rel (4, 4), sigmas (6,) gtsam [rot, trans]) between-factors, e.g. the cross-lane
+    registrations of lanes.cross_lane_factors, under config.lanes' robust kernel.
     Without GNSS the world is the odometry frame at the first key.
     """
     f = config.fusion
@@ -265,6 +269,9 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
         graph.add(gtsam.BetweenFactorPose3(i, i + 1, gtsam.Pose3(T), _noise(sig, f.odometry_kernel, f.odometry_kernel_k)))
     for a, b, T, sig in camera_f:
         graph.add(gtsam.BetweenFactorPose3(a, b, gtsam.Pose3(T), _noise(sig, f.odometry_kernel, f.odometry_kernel_k)))
+    for a, b, T, sig in loop_closures or []:
+        graph.add(gtsam.BetweenFactorPose3(int(a), int(b), gtsam.Pose3(T),
+                                           _noise(np.asarray(sig, np.float64), config.lanes.kernel, config.lanes.kernel_k)))
     rp = f.prior_roll_pitch_sigma_rad
     # With GNSS the fixes place the graph in ENU and the prior only levels it; without, it anchors the odometry frame.
     prior = [rp, rp, np.pi] + [1e3] * 3 if gnss is not None else [rp, rp, f.prior_yaw_sigma_rad] + [f.prior_sigma_m] * 3
@@ -285,6 +292,7 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
     report: dict[str, Any] = {
         "n_keys": len(t_keys), "n_lidar_factors": len(lidar_f), "n_lidar_inflated": sum(x[3] for x in lidar_f),
         "n_wheel_factors": len(wheel_f), "n_camera_factors": len(camera_f),
+        "n_loop_closures": len(loop_closures or []),
         "n_camera_keyframes": 0 if camera is None else len(camera), **init_info,
         **({"camera_map_tilt_deg": round(tilt, 3), "camera_anchored": bool(anchor)} if has_camera else {}),
         "error_initial": float(err0), "error_final": float(graph.error(result)), "iterations": int(opt.iterations()),
