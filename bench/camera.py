@@ -10,9 +10,15 @@ ratios and per minute of video:
   incremental mapper (stages.sfm.naive_reconstruction). Goal: >= 10x at equal
   or better `registered_fraction` (ours: of the keyframes; naive: of all frames);
 - `growth_exponent`: least-squares slope of log(our time) against log(video
-  length) over surveys of 1x, 2x and 4x `--base-s` (goal: near 1, linear);
-  `growth_exponent_keyframes` is the slope against keyframes, which tells the
-  pipeline's growth from the path's (a U-turn gives more keyframes per minute);
+  length) over surveys of 1x, 2x and 4x length (goal: near 1, linear).
+  The three surveys drive one field of six short rows (GROWTH_LAYOUT) and stop
+  at the end of their 1st, 2nd and 4th U-turn, so 1x is one lane and one turn
+  and 4x is four of each: the same mix of straights and turns at every length.
+  A U-turn gives more keyframes per second than a straight, so cutting the
+  demo field's long rows at fixed seconds (one straight row at 1x, turns only
+  from 2x on) made the path, not the pipeline, grow superlinearly (1.2).
+  `--base-s` cuts at fixed seconds instead (the quick smoke run does).
+  `growth_exponent_keyframes` is the slope against keyframes;
 - `reloc_p50_ms`, `reloc_p95_ms`: relocalisation latency per query (the
   answer's timings_ms["total"]) in the map of the longest survey, over its
   station queries and every `--query-stride`-th video frame that is not a
@@ -48,9 +54,35 @@ from pipeline.steps.common import SurveyRef
 
 FIELD = "demo"
 # (naive_s, base_s) per preset: the naive run is quadratic in frames, so its survey stays short.
-DEFAULT_LENGTHS = {None: (20.0, 40.0), "quick": (4.0, 4.0)}  # base 40 s: every growth run holds U-turns
+# base_s None: the growth surveys stop at whole lane + U-turn periods (growth_lengths_s).
+DEFAULT_LENGTHS: dict[str | None, tuple[float, float | None]] = {None: (20.0, None), "quick": (4.0, 4.0)}
+# The growth runs' field: the demo field's rows, six of them and 4 m long (period about 37 s), so that
+# 4x is four lanes and four U-turns inside the demo boundary (lanes at y = 2..10, boundary y <= 12).
+GROWTH_LAYOUT = ["simulate.layout.rows=[cabbage,bean,cabbage,bean,cabbage,bean]", "simulate.layout.row_length_m=4"]
+GROWTH_FACTORS = (1, 2, 4)
 
 
+
+
+def growth_lengths_s(cfg: FarmmapConfig, factors: tuple[int, ...] = GROWTH_FACTORS) -> list[float]:
+    """Survey lengths (s) that end as the robot leaves its k-th U-turn, for k in `factors`.
+
+    The drive is the simulator's own (its serpentine at its speed profile for the first
+    date), so a cut at these times holds exactly k lanes and k turns.
+    """
+    from stages.simulate.field import Terrain
+    from stages.simulate.path import DS, _uturn, drive, serpentine
+    from stages.simulate.rng import key_of
+
+    sim = cfg.simulate.model_copy(update={"duration_s": None})  # the whole drive, not the preset's cut
+    lay = sim.layout
+    if len(lay.rows) - 1 <= max(factors):
+        raise ValueError(f"the growth layout has {len(lay.rows) - 1} lanes; {max(factors)} lanes and turns need more")
+    path = serpentine(sim)
+    traj = drive(sim, path, Terrain(sim), key_of(sim.dates[0].isoformat()))
+    straight = int(round((lay.row_length_m + 2 * sim.lane_overrun_m) / DS))
+    period_m = (straight + len(_uturn(lay.row_spacing_m, sim.turn_ramp_m))) * DS
+    return [round(float(np.interp(k * period_m, traj.s, traj.t)), 2) for k in factors]
 
 
 def _cpu_s() -> float:
@@ -190,7 +222,8 @@ def main() -> None:
     parser.add_argument("--naive-s", type=float, default=None,
                         help="survey length for the naive comparison, s (default 20; quick 4): naive is quadratic")
     parser.add_argument("--base-s", type=float, default=None,
-                        help="growth runs at 1x, 2x and 4x this survey length, s (default 40; quick 4)")
+                        help="growth runs at 1x, 2x and 4x this survey length, s (default: whole lane + "
+                             "U-turn periods of the growth field, about 39/76/151 s; quick 4)")
     parser.add_argument("--verbose", action="store_true", help="show COLMAP's INFO log")
     parser.add_argument("--query-stride", type=int, default=4,
                         help="every N-th non-keyframe video frame is also a relocalisation query")
@@ -198,7 +231,9 @@ def main() -> None:
     naive_s, base_s = DEFAULT_LENGTHS.get(args.preset, DEFAULT_LENGTHS[None])
     naive_s = args.naive_s or naive_s
     base_s = args.base_s or base_s
-    growth_s = [base_s, 2 * base_s, 4 * base_s]
+    growth_cfg = load_config(preset=args.preset, overrides=GROWTH_LAYOUT)
+    growth_s = ([base_s * k for k in GROWTH_FACTORS] if base_s is not None
+                else growth_lengths_s(growth_cfg))
     spec = FieldConfig.from_yaml(field_config_path(FIELD))
     started, load_before = time.perf_counter(), os.getloadavg()[0]
 
@@ -209,7 +244,9 @@ def main() -> None:
         cfgs: dict[float, FarmmapConfig] = {}
         videos: dict[float, tuple[float, int]] = {}
         for length in sorted({naive_s, *growth_s}):
-            cfg = load_config(preset=args.preset, overrides=[f"simulate.duration_s={length}"])
+            # the comparison with naive drives the demo field; the growth runs drive the growth field
+            layout = [] if length == naive_s and length not in growth_s else GROWTH_LAYOUT
+            cfg = load_config(preset=args.preset, overrides=[*layout, f"simulate.duration_s={length}"])
             root = Path(tmp) / f"{length:g}s"
             date = cfg.simulate.dates[0]
             print(f"simulating a {length:g} s survey", flush=True)
@@ -253,6 +290,8 @@ def main() -> None:
             "registered": mine["registered"], "registered_naive": naive["registered"],
             "peak_rss_mb_ours": mine["peak_rss_mb"], "peak_rss_mb_naive": naive["peak_rss_mb"],
         },
+        "growth_layout": GROWTH_LAYOUT,
+        "growth_cut": "fixed seconds (--base-s)" if base_s is not None else "whole lane + U-turn periods",
         "growth": [
             {"video_s": round(videos[g][0], 2), "frames": videos[g][1], "keyframes": ours[g]["keyframes"],
              "seconds": round(ours[g]["seconds"], 2), "cpu_s": round(ours[g]["cpu_s"], 2),
