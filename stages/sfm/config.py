@@ -198,6 +198,11 @@ class SfmConfig(BaseModel):
     max_rotation_uncertainty_deg: float = Field(
         default=2.0, gt=0, description="level_prior auto: used when GNSS leaves a rotation axis more uncertain than this (1 sigma)."
     )
+    max_level_disagreement_deg: float = Field(
+        default=5.0, gt=0, description="level_prior auto: also used when the GNSS fit tilts the cameras' up (no roll, "
+        "level travel) more than this from ENU up: slowly wandering GNSS height bias tilts small fields far beyond "
+        "the white-noise rotation uncertainty, while fields are rarely sloped this much."
+    )
     # --- runtime ---
     num_threads: int = Field(default=2, ge=1, description="Threads for pycolmap extraction, matching and bundle adjustment.")
     random_seed: int = Field(default=0, ge=0, description="Seed of pycolmap's RANSAC and of the georegistration RANSAC.")

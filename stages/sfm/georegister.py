@@ -48,6 +48,7 @@ class GeoregResult:
     n_registered: int = 0
     level_prior_used: bool = False
     rotation_std_deg: float | None = None  # GNSS-only 1-sigma of the worst rotation axis
+    gnss_tilt_deg: float | None = None  # angle between the GNSS fit's up of the cameras and ENU up (auto level prior)
     scale_rel_std: float | None = None  # 1-sigma relative uncertainty of the scale
     scale_source: str | None = None  # "gnss" or "odometry": where the metric scale came from
     gnss_scale: float | None = None  # the scale GNSS alone gives (diagnostic when odometry sets it)
@@ -87,6 +88,7 @@ class GeoregResult:
                 "residual_median_m": r(self.residual_median_m), "residual_rms_m": r(self.residual_rms_m),
                 "residual_max_m": r(self.residual_max_m), "inlier_fraction": r(self.inlier_fraction),
                 "level_prior_used": self.level_prior_used, "rotation_std_deg": r(self.rotation_std_deg, 3),
+                "gnss_tilt_deg": r(self.gnss_tilt_deg, 3),
                 "scale_rel_std": r(self.scale_rel_std), "scale_source": self.scale_source,
                 "gnss_scale": r(self.gnss_scale, 6), "warnings": list(self.warnings)}
 
@@ -176,6 +178,21 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
     result.rotation_std_deg = float(min(np.degrees(std), 180.0))  # 180: not observable at all
     use_level = config.level_prior == "always" or (
         config.level_prior == "auto" and result.rotation_std_deg > config.max_rotation_uncertainty_deg)
+    level_reason = (f"GNSS leaves the rotation uncertain ({result.rotation_std_deg:.1f} deg about "
+                    f"{np.round(axis, 2).tolist()})")
+    if config.level_prior == "auto" and not use_level:
+        # rotation_std assumes independent fixes; GNSS bias wanders slowly, so on a small field its height can tilt
+        # the fit far more than that figure says (six lanes of 4 m: 1.9 deg "std", 24.5 deg tilted). A ground robot's
+        # cameras tell up within the ground's slope: when the GNSS fit disagrees by more, the cameras decide up.
+        up_cam = up_from_cameras(rots[idx][inl], centres[idx][inl])
+        if up_cam is not None:
+            up_fit = transform.R @ up_cam
+            result.gnss_tilt_deg = float(np.degrees(np.arccos(np.clip(up_fit[2] / np.linalg.norm(up_fit), -1.0, 1.0))))
+            if result.gnss_tilt_deg > config.max_level_disagreement_deg:
+                use_level = True
+                level_reason = (f"GNSS tilts the cameras' up {result.gnss_tilt_deg:.1f} deg from ENU up, more than "
+                                f"max_level_disagreement_deg {config.max_level_disagreement_deg:g} (correlated GNSS "
+                                "height bias)")
     for _ in range(6 if lever_arm_cam is not None else 2 if use_level or fixed_scale is not None else 1):  # fixed point: pose <-> arm, inliers
         goal = target
         if lever_arm_cam is not None:  # GNSS = camera centre + R_enu_cam @ lever arm
@@ -219,8 +236,7 @@ def georegister(reconstruction: pycolmap.Reconstruction, image_times: Mapping[st
     result.residuals_m = {names[i]: float(r) for i, r in zip(idx, res)}
     result.inliers = {names[i]: bool(b) for i, b in zip(idx, inl)}
     if result.level_prior_used:
-        result.warnings.append(f"GNSS leaves the rotation uncertain ({result.rotation_std_deg:.1f} deg about "
-                               f"{np.round(axis, 2).tolist()}): levelled with the ground-robot prior (no camera roll, level travel)")
+        result.warnings.append(f"{level_reason}: levelled with the ground-robot prior (no camera roll, level travel)")
     if result.scale_rel_std is not None and result.scale_rel_std > 0.05:
         result.warnings.append(f"scale uncertain: {result.scale_rel_std:.0%} (1 sigma), the track is short for its GNSS noise")
     if inl.mean() < 0.5:

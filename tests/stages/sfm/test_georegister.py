@@ -186,3 +186,36 @@ def test_short_straight_track_with_vertical_gnss_drift_takes_up_from_the_cameras
         assert np.degrees(np.arcsin(-R_wc[2, 2])) == pytest.approx(10.0, abs=1.0)  # pitched 10 deg down, as the truth
         look = R_wc[:2, 2] / np.linalg.norm(R_wc[:2, 2])
         assert look @ heading[:2] > np.cos(np.radians(10.0))  # heading from 5 m of GNSS with 0.5 m wander
+
+
+def test_small_field_with_a_wandering_gnss_height_is_levelled_by_the_cameras(T_true):
+    """Four short lanes (6 x 9 m) while the fixes' height wanders 3 m across the field (a slow GNSS bias): the
+    white-noise rotation uncertainty looks small (many fixes, low noise), so the free fit was trusted and came out
+    tilted (six lanes of 4 m: 24.5 deg, refused by the grid). The cameras' up disagrees with it by more than
+    max_level_disagreement_deg, so the ground-robot prior decides up."""
+    rng = np.random.default_rng(5)
+    lanes, per_lane = 4, 30
+    parts = []
+    for k in range(lanes):
+        x = np.arange(per_lane) * 0.2
+        parts.append(np.column_stack([x if k % 2 == 0 else x[::-1], np.full(per_lane, 3.0 * k), np.full(per_lane, 1.2)]))
+    centres = np.vstack(parts)
+    rots = np.array([camera_axes(h) for h in np.gradient(centres, axis=0)])
+    times = np.arange(len(centres)) * 0.7
+    rec = model_from_enu(centres, rots, T_true)
+    gt, genu = gnss_track(centres, times, 0.2, rng, rate_hz=5.0)
+    y = np.interp(gt, times, centres[:, 1])
+    genu[:, 2] += 3.0 * y / y.max()  # 3 m of height over 9 m across the lanes: an 18 deg ramp
+    names = {f"{i:06d}.png": t for i, t in enumerate(times)}
+    free_rec = model_from_enu(centres, rots, T_true)
+    free = georegister(free_rec, names, gt, genu, 0.2, SfmConfig(level_prior="never"))
+    roll_free = max(np.degrees(np.arcsin(abs(free_rec.image(i).cam_from_world().rotation.matrix().T[2, 0])))
+                    for i in free_rec.reg_image_ids())
+    assert free.rotation_std_deg < 2.0 and roll_free > 10.0  # the case the white-noise figure misses
+    res = georegister(rec, names, gt, genu, 0.2, SfmConfig())
+    assert res.georegistered and res.level_prior_used and res.gnss_tilt_deg > 10.0
+    assert any("max_level_disagreement_deg" in w for w in res.warnings)
+    for image_id in rec.reg_image_ids():
+        R_wc = rec.image(image_id).cam_from_world().rotation.matrix().T
+        assert abs(R_wc[2, 0]) < np.sin(np.radians(1.0))  # right axis level
+        assert np.degrees(np.arcsin(-R_wc[2, 2])) == pytest.approx(10.0, abs=1.0)  # pitched 10 deg down, as the truth
