@@ -86,7 +86,8 @@ def _warm_imports() -> float:
 
 
 def _step_seconds(instance: Any, run_id: str) -> dict[str, float]:
-    """Each step's wall time in the run, from its STEP_START and STEP_SUCCESS/FAILURE events."""
+    """Each asset's wall time in the run, from its steps' STEP_START and STEP_SUCCESS/FAILURE events: the steps of a
+    graph asset (camera_sfm.sfm_plan, camera_sfm.sfm_tile[tile_000], ...) add up under the asset's name."""
     start: dict[str, float] = {}
     took: dict[str, float] = {}
     for record in instance.all_logs(run_id):
@@ -96,7 +97,8 @@ def _step_seconds(instance: Any, run_id: str) -> dict[str, float]:
         if event.event_type_value == "STEP_START":
             start[event.step_key] = record.timestamp
         elif event.event_type_value in ("STEP_SUCCESS", "STEP_FAILURE") and event.step_key in start:
-            took[event.step_key] = round(record.timestamp - start[event.step_key], 2)
+            asset = event.step_key.split(".")[0]
+            took[asset] = round(took.get(asset, 0.0) + record.timestamp - start[event.step_key], 2)
     return took
 
 

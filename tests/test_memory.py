@@ -2,8 +2,9 @@
 
 The documented peak (README.md, Hardening): ingest + keyframe selection of a
 survey four times as long as the demo date (~693 s, 4152 frames of 640x480 at
-6 fps, h264, NMEA over all of it) stays under 600 MB (MEMORY_PEAK_LIMIT_MB) of
-peak RSS (VmHWM of a fresh process, imports included), and its peak exceeds the
+6 fps, h264, NMEA over all of it) needs at most 128 MB above its imports
+(FRONT_LIMIT_MB) and at most 800 MB of peak RSS in all (MEMORY_PEAK_LIMIT_MB; VmHWM
+of a fresh process, imports included), and its peak exceeds the
 peak of a demo-length survey (173 s, 1038 frames; the demo date is ~163 s) by at most 32 MB
 (MAX_GROWTH_MB): the video is decoded one frame at a time and each keyframe is
 written out as soon as it is chosen, so nothing of the video accumulates. The runs must process every frame and select keyframes
@@ -30,7 +31,11 @@ DEMO_SECONDS = 173.0  # at least the demo date (2018-05-04: ~163 s, 979 frames a
 FPS = 6
 # Measured (2 cores, h264 video): 1x 466-467 MB, 4x 469 MB (mpeg4: 461, 464), of which ~426 MB is the imports alone
 # (pipeline.config imports every stage package: open3d, sklearn, gtsam, pycolmap). Limit: 4x peak + ~28 %.
-MEMORY_PEAK_LIMIT_MB = 600  # documented peak of the 4x run (README.md, Hardening)
+# The imports' footprint depends on the environment: 426 MB in this session's venv, 547 MB in a freshly built one
+# (the same package versions; every library maps more resident pages there). So the documented figures are the
+# front's own memory above its imports (measured 43 MB and 67 MB) and a total that holds in both.
+FRONT_LIMIT_MB = 128  # the 4x run's peak above its imports (README.md, Hardening)
+MEMORY_PEAK_LIMIT_MB = 800  # the 4x run's whole peak, imports included (README.md, Hardening)
 MAX_GROWTH_MB = 32  # 4x peak - 1x peak (measured 2-3 MB); one 640x480 RGB frame is 0.9 MB, the 4x video 3.8 GB
 REPO = Path(__file__).resolve().parents[1]
 
@@ -87,6 +92,7 @@ def test_front_reads_every_frame_and_keyframes_grow_with_length(runs: dict[int, 
 
 @pytest.mark.slow
 def test_peak_of_4x_survey_within_documented_limit(runs: dict[int, dict[str, Any]]):
+    assert runs[4]["peak_mb"] - runs[4]["imported_mb"] <= FRONT_LIMIT_MB, runs[4]
     assert runs[4]["peak_mb"] <= MEMORY_PEAK_LIMIT_MB, runs[4]
 
 
