@@ -25,15 +25,20 @@ def _rig(ingest: StageResult) -> dict[str, NDArray[np.float64]]:
 
 
 
+def _gnss_inputs(config: FarmmapConfig, ingest: StageResult) -> dict[str, NDArray[np.float64]]:
+    """GNSS in field ENU (gnss_t, gnss_enu, gnss_sigma), or nothing: what the matching priors take."""
+    if not (ingest.path / "gnss_enu.csv").exists():
+        return {}
+    rows = read_csv(ingest.path / "gnss_enu.csv")
+    h_acc = np.array([float(r["h_acc_m"]) for r in rows])
+    return dict(gnss_t=np.array([float(r["t"]) for r in rows]),
+                gnss_enu=np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows]),
+                gnss_sigma=np.where(np.isfinite(h_acc), h_acc, config.sfm.gnss_default_sigma_m))
+
+
 def _sfm_inputs(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult) -> dict[str, object]:
-    """GNSS in field ENU, odometry and the rig's lever arms: what georegistration and the matching priors take."""
-    inputs: dict[str, object] = {}
-    if (ingest.path / "gnss_enu.csv").exists():
-        rows = read_csv(ingest.path / "gnss_enu.csv")
-        h_acc = np.array([float(r["h_acc_m"]) for r in rows])
-        inputs = dict(gnss_t=np.array([float(r["t"]) for r in rows]),
-                      gnss_enu=np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows]),
-                      gnss_sigma=np.where(np.isfinite(h_acc), h_acc, config.sfm.gnss_default_sigma_m))
+    """GNSS, odometry and the rig's lever arms: what scaling and georegistration take."""
+    inputs: dict[str, object] = dict(_gnss_inputs(config, ingest))
     rig = _rig(ingest)
     if "camera" in rig:  # base_link origin in the camera frame: odometry distances are base_link distances
         inputs["base_in_cam"] = np.linalg.inv(rig["camera"])[:3, 3]
@@ -69,9 +74,7 @@ def sfm_plan_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         return done
     started = time.perf_counter()
     kf = read_keyframes(keyframes.path)
-    inputs = _sfm_inputs(ref, config, ingest)
-    positions, sigmas = keyframe_priors(kf, config.sfm, inputs.get("gnss_t"), inputs.get("gnss_enu"),  # type: ignore[arg-type]
-                                        inputs.get("gnss_sigma"))  # type: ignore[arg-type]
+    positions, sigmas = keyframe_priors(kf, config.sfm, **_gnss_inputs(config, ingest))
     calibration = open_survey(ref.path, config.validate_, validate=False).calibration
     with work.writing("sfm_plan", key, config.sfm) as out:
         sfm_plan = plan(kf.image_dir, kf.names, out / "colmap", config.sfm, calibration, positions, sigmas)
@@ -151,17 +154,18 @@ def sfm_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, keyfram
     sfm_plan = _plan_of(plan, keyframes)
     if tiles is None:
         tiles = [sfm_tile_step(ref, config, plan, keyframes, k) for k in range(len(sfm_plan.tiles))]
-    tiles = sorted(tiles, key=lambda r: int(r.report()["tile"]))
-    if [int(r.report()["tile"]) for r in tiles] != list(range(len(sfm_plan.tiles))):
-        raise RuntimeError(f"sfm of {ref.date}: tiles {[r.report()['tile'] for r in tiles]} do not cover the plan's "
+    reports = sorted(((r, r.report()) for r in tiles), key=lambda pair: int(pair[1]["tile"]))
+    if [int(rep["tile"]) for _, rep in reports] != list(range(len(sfm_plan.tiles))):
+        raise RuntimeError(f"sfm of {ref.date}: tiles {[rep['tile'] for _, rep in reports]} do not cover the plan's "
                            f"{len(sfm_plan.tiles)}")
-    models = [pycolmap.Reconstruction(str(r.path / "model")) if r.report()["model"] else None for r in tiles]
+    tiles = [r for r, _ in reports]
+    models = [pycolmap.Reconstruction(str(r.path / "model")) if rep["model"] else None for r, rep in reports]
     kf = read_keyframes(keyframes.path)
     with work.writing("sfm", key, config.sfm) as out:
         (out / "colmap").mkdir()
         shutil.copyfile(sfm_plan.database_path, out / "colmap" / "database.db")  # the relocaliser's features
         sfm_plan.database_path = out / "colmap" / "database.db"
-        model = finish(sfm_plan, models, [r.report()["info"] for r in tiles], out / "colmap", config.sfm)
+        model = finish(sfm_plan, models, [rep["info"] for _, rep in reports], out / "colmap", config.sfm)
         run = scale_and_georegister(model, kf, config.sfm, **_sfm_inputs(ref, config, ingest))  # type: ignore[arg-type]
         write_model(run.model.reconstruction, out / "sfm")
         write_csv(out / "keyframes.csv", list(KEYFRAMES_CSV_HEADER),

@@ -82,11 +82,9 @@ def test_two_dates_through_celery_workers_give_the_local_map(cluster_env: dict[s
             for record in instance.all_logs(result.run_id):
                 event = record.dagster_event
                 if event is not None and event.is_engine_event and event.step_key:
-                    entries = {e.label: e.value for e in (event.engine_event_data.metadata or {}).items()} \
-                        if isinstance(event.engine_event_data.metadata, list) else \
-                        {k: getattr(v, "value", v) for k, v in (event.engine_event_data.metadata or {}).items()}
-                    if "Celery worker" in entries:
-                        workers[event.step_key] = str(entries["Celery worker"])
+                    worker = (event.engine_event_data.metadata or {}).get("Celery worker")
+                    if worker is not None:  # "Executing steps ... in celery worker"
+                        workers[event.step_key] = str(getattr(worker, "value", worker))
             assert workers, "no step reported a Celery worker: the run did not go through the cluster"
             workers_of_tiles[date] = {w for step, w in workers.items() if "sfm_tile" in step}
             assert sum("sfm_tile" in s for s in workers) >= 2, f"{date}: SfM tiles {sorted(workers)}"
