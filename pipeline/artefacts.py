@@ -37,7 +37,8 @@ from pipeline.runlog import event
 # Bump a stage's number when its code changes what it writes (a stage absent here is at 1).
 # 2: sfm (ground-robot levelling, global BA at 50 % growth), camera_eval and lidar_eval (the map's own frame),
 #    trajectory (camera-map anchors), plants (soil model).
-# 3: trajectory (cross-lane loop closures), sfm (the cameras decide up when the GNSS fit tilts them > 5 deg).
+# 3: trajectory (cross-lane loop closures), sfm (the cameras decide up when the GNSS fit tilts them > 5 deg;
+#    merged tiles drop points with large reprojection error or small triangulation angle).
 STAGE_VERSIONS: dict[str, int] = {"sfm": 3, "camera_eval": 2, "trajectory": 3, "plants": 2, "lidar_eval": 2}
 
 

@@ -136,6 +136,11 @@ def merge_tiles(models: Sequence[pycolmap.Reconstruction | None], tiles: Sequenc
             ba.refine_principal_point = False
             ba.ceres.solver_options.num_threads = config.num_threads
             pycolmap.bundle_adjustment(merged, ba)
+        # as COLMAP's mapper does after a global BA: points the merge left far off their observations (a diverged
+        # track once gave the merged walk a mean reprojection error of 3e150 px) or badly triangulated are dropped
+        filtered = pycolmap.ObservationManager(merged).filter_all_points3D(
+            options.mapper.filter_max_reproj_error, options.mapper.filter_min_tri_angle)
     except Exception as exc:
         raise SfmError(f"{out_dir}: retriangulating the merged tiles failed ({exc})") from None
-    return merged, {"merges": merges, "components": len(components), "warnings": warnings}
+    return merged, {"merges": merges, "components": len(components), "warnings": warnings,
+                    "filtered_observations": int(filtered)}
