@@ -7,6 +7,9 @@ Decisions made here (tell the stage owners, not the stages):
   (keyframes.csv camera-to-world @ inv(rig.json "camera")) enter the fusion as between-factors.
   With trajectory.lanes.enabled the sweeps are read a second time per round: the lanes' clouds by the fused
   trajectory, registered onto each other (stages.trajectory.lanes), give loop closures, and the graph is solved again.
+  With trajectory.ground_refine.enabled they are read once more: height, roll and pitch are refined on the soil
+  (stages.trajectory.ground) and trajectory.csv holds the refined poses at its knots (every 25 ms, denser than the
+  graph's keys; posegraph.g2o stays the graph's).
 - G-PC: every sweep (3-D and 2-D) goes through stages.trajectory.assemble_pushbroom, which places each point by the
   fused pose at its own firing time (the deskew, in field ENU) with the mount of rig.json; its range limits
   (trajectory.pushbroom) apply to the 3-D sweeps too. Each chunk is voxel-downsampled (open3d) at half the G-PC
@@ -194,10 +197,17 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
             if not lf.factors:
                 break
             fused = fuse(lf.factors)
-    P, q = fused.T_world_base[:, :3, 3], _quat_wxyz(fused.T_world_base[:, :3, :3])
+    t_out, T_out, ground_report = fused.t, fused.T_world_base, None
+    if config.trajectory.ground_refine.enabled:  # height, roll and pitch at the shake's rate, on the soil
+        from stages.trajectory import refine_on_ground
+
+        refined = refine_on_ground(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(), fused, rig,
+                                   config.trajectory.ground_refine)
+        t_out, T_out, ground_report = refined.t, refined.T_world_base, refined.report
+    P, q = T_out[:, :3, 3], _quat_wxyz(T_out[:, :3, :3])
     with work.writing("trajectory", key, config.trajectory) as out:
         write_csv(out / "trajectory.csv", TRAJECTORY_HEADER,
-                  [(f"{t:.6f}", *(f"{v:.5f}" for v in p), *(f"{v:.8f}" for v in qq)) for t, p, qq in zip(fused.t, P, q)])
+                  [(f"{t:.6f}", *(f"{v:.5f}" for v in p), *(f"{v:.8f}" for v in qq)) for t, p, qq in zip(t_out, P, q)])
         assert fused.graph is not None and fused.values is not None
         g2o = write_g2o(fused.graph, fused.values, out / "posegraph.g2o")
         sources = [s for s, on in (("camera_map", camera), ("kiss_icp", lidar), ("wheel", wheel)) if on is not None]
@@ -205,7 +215,7 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
                   "camera_keyframes": 0 if camera is None else len(camera),
                   "n_keys": len(keys), "n_wheel": 0 if wheel is None else len(wheel.t), "n_gnss": 0 if gnss is None else len(gnss),
                   "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o,
-                  "lanes": lanes_report}
+                  "lanes": lanes_report, "ground_refine": ground_report}
         write_report(out, report, started)
     return work.result("trajectory", key)
 

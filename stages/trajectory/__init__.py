@@ -8,6 +8,7 @@ Pure stage functions over typed inputs and one config (TrajectoryConfig):
 - camera.camera_base_trajectory / keys_with_keyframes: the camera map's base_link poses as a fusion input;
 - fusion.fuse_trajectory: lidar + wheel odometry + camera map + GNSS in a robust gtsam pose graph, field ENU;
 - lanes.cross_lane_factors: the lanes' clouds registered onto each other, as loop closures for the fusion;
+- ground.refine_on_ground: the final trajectory's height, roll and pitch refined on the soil every lidar sees;
 - g2o.write_g2o / read_g2o / optimise_pose_graph.
 """
 
@@ -17,13 +18,14 @@ from stages.trajectory.config import TrajectoryConfig, kiss_config
 from stages.trajectory.deskew import deskew, sweep_motion
 from stages.trajectory.fusion import FusedTrajectory, fuse_trajectory
 from stages.trajectory.g2o import optimise_pose_graph, read_g2o, write_g2o
+from stages.trajectory.ground import RefinedTrajectory, refine_on_ground
 from stages.trajectory.inputs import GnssEnu, gnss_enu
 from stages.trajectory.lanes import LaneFactors, cross_lane_factors, find_lanes
 from stages.trajectory.odometry import OdometryResult, kiss_icp_odometry, with_disagreement
 from stages.trajectory.pushbroom import PushbroomReport, assemble_pushbroom
 
 __all__ = [
-    "FusedTrajectory", "GnssEnu", "LaneFactors", "cross_lane_factors", "find_lanes", "OdometryResult", "PushbroomReport", "TrajectoryConfig", "assemble_pushbroom",
+    "FusedTrajectory", "GnssEnu", "LaneFactors", "cross_lane_factors", "find_lanes", "OdometryResult", "PushbroomReport", "RefinedTrajectory", "refine_on_ground", "TrajectoryConfig", "assemble_pushbroom",
     "camera_base_trajectory", "deskew", "fuse_trajectory", "gnss_enu", "keys_with_keyframes", "kiss_config",
     "kiss_icp_odometry", "optimise_pose_graph", "read_g2o", "se3", "sweep_motion", "with_disagreement", "write_g2o",
 ]

@@ -357,6 +357,53 @@ class LanesConfig(BaseModel):
     )
 
 
+class GroundRefineConfig(BaseModel):
+    """The trajectory's height, roll and pitch refined on the soil the lidars see (stages.trajectory.ground)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(
+        True,
+        description="Refine z, roll and pitch of the final trajectory, continuous in time, on the soil every lidar "
+                    "sees. Demo date 2018-05-04: the platform's 1-4 Hz shake (no sensor measures it at that rate) "
+                    "left 0.29 deg roll/pitch error over 0.5 s, a 23-36 mm soil band and 699 plants found for 83; "
+                    "refined, 0.024 deg and 86 for 83.",
+    )
+    knot_s: float = Field(
+        0.025, gt=0,
+        description="Knot spacing of the piecewise-linear correction; the refined trajectory is sampled at the knots "
+                    "(a 4 Hz shake needs about 10 samples per period for linear interpolation to hold it).",
+    )
+    cell_m: float = Field(0.1, gt=0, description="Cell of the soil surface (median height per cell).")
+    points_per_sweep: int = Field(400, ge=1, description="Points drawn from each 3-D sweep (at random, seeded).")
+    points_per_scan: int = Field(40, ge=1, description="Points drawn from each 2-D scan.")
+    min_range_m: float = Field(0.3, ge=0, description="Returns nearer than this (the platform) are not used.")
+    max_range_m: float = Field(
+        12.0, gt=0, description="Returns farther than this are not used (their cells are seen at grazing incidence "
+                                "only, and their heights depend most on the heading).")
+    max_base_height_m: float = Field(
+        0.3, description="Only points at most this high in base_link are used: soil, not walls and roofs.")
+    min_cell_points: int = Field(6, ge=1, description="A cell with fewer points gives no soil height.")
+    max_cell_mad_m: float = Field(
+        0.03, gt=0, description="A cell whose heights spread more than this (median absolute deviation) is not soil: "
+                                "a post, a wall, a plant.")
+    max_residual_m: float = Field(0.1, gt=0, description="Points farther than this off the soil surface are not used.")
+    point_sigma_m: float = Field(0.015, gt=0, description="Height sigma of one point on the soil (range noise).")
+    kernel_k: float = Field(1.345, gt=0, description="Huber kernel width in point sigmas.")
+    irls_iterations: int = Field(3, ge=1, description="Reweighting rounds of the robust least squares.")
+    smooth_sigma_m: float = Field(0.002, gt=0, description="Sigma of the second difference of dz between knots.")
+    smooth_sigma_rad: float = Field(
+        0.001, gt=0, description="Sigma of the second difference of droll and dpitch between knots (a 0.2 deg shake "
+                                 "at 4 Hz has 0.0014 rad at 0.025 s knots).")
+    prior_sigma_m: float = Field(0.05, gt=0, description="Sigma of the dz correction itself about 0.")
+    prior_sigma_rad: float = Field(
+        0.02, gt=0, description="Sigma of the droll and dpitch corrections about 0: holds what the points do not see.")
+    max_correction_m: float = Field(0.15, gt=0, description="dz corrections are clipped to this.")
+    max_correction_rad: float = Field(0.05, gt=0, description="droll and dpitch corrections are clipped to this.")
+    iterations: int = Field(3, ge=1, le=10, description="Rounds of soil surface -> correction.")
+    min_points: int = Field(2000, ge=10, description="With fewer usable points the trajectory is left as it is.")
+
+
 class TrajectoryConfig(BaseModel):
     """The lidar trajectory: kiss-icp odometry, degeneracy, fusion with wheel odometry and GNSS, pushbroom assembly."""
 
@@ -382,6 +429,8 @@ class TrajectoryConfig(BaseModel):
     fusion: FusionConfig = Field(default_factory=FusionConfig, description="The gtsam fusion graph.")
     pushbroom: PushbroomConfig = Field(default_factory=PushbroomConfig, description="2-D pushbroom assembly.")
     lanes: LanesConfig = Field(default_factory=LanesConfig, description="Cross-lane consistency of the lidar map.")
+    ground_refine: GroundRefineConfig = Field(
+        default_factory=GroundRefineConfig, description="Height, roll and pitch refined on the soil the lidars see.")
 
     @field_validator("kiss_icp")
     @classmethod
