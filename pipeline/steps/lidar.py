@@ -15,7 +15,8 @@ Decisions made here (tell the stage owners, not the stages):
   (trajectory.pushbroom) apply to the 3-D sweeps too. Each chunk is voxel-downsampled (open3d) at half the G-PC
   voxel before concatenation, so memory is bounded by the area covered, not by the survey length.
 - stages.gpc has no reader: gpc.ply (MAP_FORMAT.md) holds points and normals; the ground labels and the SMRF DEM
-  that plant detection and L-PC need are kept beside it in ground.npz.
+  that plant detection and L-PC need are kept beside it in ground.npz, with the surveyed path (path_xy) that
+  plant detection keeps its plants near.
 - publishing: a version holds the date's lidar map when it has been built (built_lidar looks the results up by the
   steps' own keys); publishing never builds it, so the camera-only refresh does not wait many minutes for it.
 """
@@ -43,6 +44,7 @@ F64 = NDArray[np.float64]
 DEFAULT_MATCH_RADIUS_M = 0.1  # PlantsConfig has no match radius (checked): evaluation uses this one
 LPC_GUESS_OFFSET_M, LPC_GUESS_YAW_DEG = 0.3, 3.0  # perturbation of the true pose standing for a GNSS/odometry guess
 TRAJECTORY_HEADER = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
+MIN_AREA_SPREAD_M = 1.0  # evaluation: a path this wide (2 sigma across its main axis) fixes a 3-D rigid fit
 
 
 class TruthToMap(Protocol):
@@ -227,6 +229,15 @@ def _voxel(points: F64, voxel_m: float) -> F64:
     return np.asarray(pcd.voxel_down_sample(voxel_m).points)
 
 
+def _path_xy(poses: Trajectory, step_m: float = 0.25) -> F64:
+    """The surveyed path (K, 2) in field ENU, a point every step_m: where plants can be (PlantsConfig.max_path_distance_m)."""
+    xy = np.asarray(poses.T_world_base)[:, :2, 3]
+    if not len(xy):
+        return np.zeros((0, 2))
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))]
+    return xy[np.unique(np.searchsorted(s, np.arange(0.0, s[-1] + step_m, step_m)).clip(0, len(xy) - 1))]
+
+
 def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, trajectory: StageResult | None) -> StageResult | None:
     """All sweeps placed by the fused trajectory (per-point time) -> build_gpc; gpc.ply, gpc.laz, gpc.png, ground.npz."""
     from stages.gpc import build_gpc
@@ -256,7 +267,7 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
         renderer = write_picture(gpc, out / "gpc.png")
         g = gpc.ground
         np.savez_compressed(out / "ground.npz", is_ground=gpc.is_ground, origin_xy=g.origin_xy, cell_m=g.cell_m,
-                            dem=g.dem, slope=g.slope)
+                            dem=g.dem, slope=g.slope, path_xy=_path_xy(poses))
         write_report(out, {**gpc.report, "assembly": vars(placed), "n_chunks": n_chunks, "chunk_voxel_m": pre_voxel,
                            "n_after_chunk_voxel": int(sum(len(c) for c in chunks)), "laz": frame is not None,
                            "picture_renderer": renderer}, started)
@@ -287,7 +298,9 @@ def plants_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, gpc:
         return done
     started = time.perf_counter()
     report: dict[str, object] = {}
-    plants = detect_plants(load_gpc(gpc), config.plants, report)
+    with np.load(gpc.path / "ground.npz") as z:
+        path_xy = z["path_xy"] if "path_xy" in z.files else None
+    plants = detect_plants(load_gpc(gpc), config.plants, report, path_xy=path_xy)
     frame = _frame(ingest)
     with work.writing("plants", key, config.plants) as out:
         write_plants_csv(plants, out / "plants.csv", ref.date)
@@ -393,9 +406,14 @@ def _truth_to_map_local(trajectory: StageResult, truth_trajectory: Trajectory, A
 
 
 def _truth_to_map(trajectory: StageResult, truth_trajectory: Trajectory) -> tuple[F64, dict[str, float]]:
-    """Truth -> map transform (4, 4): heading + translation fitted on the trajectory (2-D Kabsch, no scale; a short
-    straight path does not fix roll about itself, so no 3-D fit) and the RMSEs (cm). rmse_cm is the georeferenced
-    error (GNSS-limited offset included), rmse_aligned_cm the error left after the fit."""
+    """Truth -> map transform (4, 4) fitted on the trajectory, no scale, and the RMSEs (cm). A path that spans an area
+    (lanes side by side: its narrower extent at least MIN_AREA_SPREAD_M) gets a 3-D rigid fit, so the map is judged
+    in its own frame, level included: without an IMU or RTK heights nothing measures the field's mean slope, and
+    the map stands level on its mean travel plane (demo date: 0.30 deg from the truth's, which alone gave every L-PC
+    query a 0.3 deg error; reported as tilt_deg). A straight path does not fix roll about itself: heading and
+    translation only (2-D Kabsch). rmse_cm is the georeferenced error (GNSS-limited offset included),
+    rmse_aligned_cm the error left after the fit."""
+    from stages.sfm.sim3 import umeyama
     from stages.trajectory import se3
     from stages.trajectory.inputs import align_2d
 
@@ -404,10 +422,17 @@ def _truth_to_map(trajectory: StageResult, truth_trajectory: Trajectory) -> tupl
     est = se3.interpolate(fused.t, fused.T_world_base, gt_t[inside])[:, :3, 3]
     true = np.asarray(truth_trajectory.T_world_base)[inside, :3, 3]
     A, _ = align_2d(true, est, np.full(len(est), 0.01), iterations=1)
+    xy = true[:, :2] - true[:, :2].mean(0)
+    narrow = 2 * float(np.sqrt(np.linalg.eigvalsh(xy.T @ xy / max(len(xy), 1))[0])) if len(xy) > 2 else 0.0
+    if narrow >= MIN_AREA_SPREAD_M:
+        S = umeyama(true, est, scale=1.0)
+        A = np.eye(4)
+        A[:3, :3], A[:3, 3] = S.R, S.t
     rms = lambda d: float(np.sqrt(np.mean(np.sum(d**2, 1)))) * 100  # noqa: E731
     return A, {"n": int(inside.sum()), "rmse_cm": rms(est - true), "rmse_horizontal_cm": rms((est - true)[:, :2]),
                "rmse_aligned_cm": rms(est - se3.transform(A, true)), "max_cm": float(np.linalg.norm(est - true, axis=1).max()) * 100,
-               "offset_m": float(np.linalg.norm(A[:3, 3])), "yaw_deg": float(np.degrees(np.arctan2(A[1, 0], A[0, 0])))}
+               "offset_m": float(np.linalg.norm(A[:3, 3])), "yaw_deg": float(np.degrees(np.arctan2(A[1, 0], A[0, 0]))),
+               "tilt_deg": float(np.degrees(np.arccos(np.clip(A[2, 2], -1.0, 1.0)))), "fit": "3d" if narrow >= MIN_AREA_SPREAD_M else "2d"}
 
 
 def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, trajectory: StageResult | None,

@@ -40,6 +40,13 @@ class PlantsConfig(BaseModel):
         description="Clusters taller than this are not crops (marker posts, walls, trees); the seed's crops stay "
         "under 0.5 m.",
     )
+    max_path_distance_m: float = Field(
+        3.0,
+        gt=0,
+        description="Clusters farther than this from the surveyed path are not plants of the map: a row crop is "
+        "driven lane by lane, so every plant stands within a row spacing or so of the path, and what lies beyond "
+        "is seen only from afar at grazing incidence (a shed's foot, the field's edge).",
+    )
     max_ground_slope: float = Field(
         0.7,
         gt=0,

@@ -336,8 +336,12 @@ def _ground_slope(gpc: GpcLike, xy: NDArray[np.float64], step: float) -> NDArray
     return np.hypot(gx, gy) / (2 * step)
 
 
-def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | None = None) -> list[Plant]:
-    """Plants of a G-PC, in row order with ids p0001...; fills `report` (counts, timings) when given."""
+def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | None = None,
+                  path_xy: NDArray[np.float64] | None = None) -> list[Plant]:
+    """Plants of a G-PC, in row order with ids p0001...; fills `report` (counts, timings) when given.
+
+    path_xy (K, 2): where the platform drove (field ENU); plants farther than `max_path_distance_m` from it are
+    dropped (None: no such rule)."""
     t0 = time.perf_counter()
     all_pts = gpc.points
     hag = all_pts[:, 2] - gpc.ground_height_at(all_pts[:, :2]) if len(all_pts) else np.zeros(0)
@@ -374,7 +378,9 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
     tree = cKDTree(all_pts[:, :2]) if len(found) else None
     reach = config.soil_ring_gap_m + config.soil_ring_width_m
     kept: list[tuple[NDArray[np.float64], float, float, float, NDArray[np.float64]]] = []
-    n_slender = n_low = n_steep = 0
+    n_slender = n_low = n_steep = n_far = 0
+    far = (cKDTree(path_xy).query(centres)[0] > config.max_path_distance_m if path_xy is not None and len(path_xy)
+           and len(centres) else np.zeros(len(centres), bool))
     thr_at = np.maximum(config.min_height_m, config.noise_sigmas * soil.sigma_at(centres))  # (P,)
     slope = _ground_slope(gpc, centres, SLOPE_STEP_M)
     for i, (c, r, p) in enumerate(found):
@@ -396,6 +402,9 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
             continue
         if slope[i] > config.max_ground_slope:  # a bank (the ditch's): the ground model is not the soil there
             n_steep += 1
+            continue
+        if far[i]:  # at the edge of the lidars' reach: seen only at grazing incidence, from afar
+            n_far += 1
             continue
         kept.append((c, radius, height, zg, p))
     centres = np.array([k[0] for k in kept]).reshape(-1, 2)
@@ -420,6 +429,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
                 "n_slender_dropped": n_slender,
                 "n_low_dropped": n_low,
                 "n_steep_dropped": n_steep,
+                "n_far_dropped": n_far,
                 "n_plants": len(plants),
                 "n_rows": int(rows.max()) + 1 if len(rows) else 0,
                 "timings_s": {"detect": time.perf_counter() - t0},
