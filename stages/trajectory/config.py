@@ -296,6 +296,22 @@ class PushbroomConfig(BaseModel):
         description="Points up to this long before/after the trajectory use its end twist; later ones are "
                     "dropped.",
     )
+    max_yaw_rate_rad_s: float | None = Field(
+        0.15, gt=0,
+        description="Sweeps fired while the platform turns faster than this (its heading rate over "
+                    "`yaw_rate_window_s`) are left out of the assembled cloud: in a U-turn (~0.3 rad/s) the "
+                    "trajectory is least sure of its heading and every point at range moves with it; the lanes see "
+                    "the headland too. Demo date: radius error median 2.18 -> 1.43 cm, plants 85 -> 85 with "
+                    "83 -> 83 matched. None keeps every sweep.",
+    )
+    yaw_rate_window_s: float = Field(1.0, gt=0, description="Window of the heading rate of max_yaw_rate_rad_s.")
+    min_travel_m: float = Field(
+        0.005, ge=0,
+        description="A sensor's sweep is left out when the platform has moved less than this since that sensor's "
+                    "last sweep kept: standing still, it measures the same surface again and again, and the noise "
+                    "piles up into a band a voxel grid keeps in layers (demo date: 3 s at the start, a 'plant' on "
+                    "the lane). 0 keeps every sweep.",
+    )
 
 
 class LanesConfig(BaseModel):

@@ -40,9 +40,9 @@ Memory: the subsample (about 7 k points per survey second at the defaults,
 28 bytes each) and one median per observed cell; the rest is per iteration.
 
 Measured on the full demo date (163 s, camera map + cross-lane closures; README):
-soil residual 22.6 -> 11.4 mm RMS, cell spread 13.4 -> 2.9 mm, roll/pitch
-error over 0.5 s 0.287 -> 0.024 deg and height 10.9 -> 1.7 mm against the
-ground truth, and plant F1 0.18 -> 0.98.
+soil residual 23.0 -> 11.4 mm RMS, roll/pitch error over 0.5 s 0.287 -> 0.024
+deg and height 10.9 -> 1.7 mm against the ground truth; plants 699 -> 89 found
+for 83 (F1 0.18 -> 0.95, before the G-PC's turn and standstill rules).
 """
 
 from __future__ import annotations

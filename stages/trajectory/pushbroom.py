@@ -5,6 +5,10 @@ the platform advances at 1 km/h; the G-PC is the scans placed by the
 platform's motion. Each point is placed by the platform pose at its own firing
 time (SE(3) interpolation of the trajectory, se3.interpolate) composed with
 the scanner's mount: p_world = T_world_base(t + dt) @ T_base_sensor @ p_sensor.
+Sweeps fired while the platform turns fast (pushbroom.max_yaw_rate_rad_s) are
+left out: in a U-turn the heading is least certain and moves every point at range;
+so are a sensor's sweeps while the platform stands still (pushbroom.min_travel_m):
+they measure the same surface again, and only its noise grows.
 """
 
 from __future__ import annotations
@@ -39,7 +43,20 @@ class PushbroomReport:
     n_points: int = 0
     n_dropped_range: int = 0
     n_dropped_time: int = 0  # points outside the trajectory's time span (+ tolerance)
+    n_dropped_turning: int = 0  # sweeps fired while the platform turned faster than max_yaw_rate_rad_s
+    n_dropped_still: int = 0  # sweeps fired before the platform moved min_travel_m since the sensor's last kept one
     points_per_sensor: dict[str, int] = field(default_factory=dict)
+
+
+def yaw_rate(trajectory: TimedPoses, window_s: float) -> F64:
+    """Heading rate (M,) rad/s at the trajectory's times: the heading change over window_s centred on each."""
+    t = np.asarray(trajectory.t, dtype=np.float64)
+    if t.size < 2:
+        return np.zeros(t.size)
+    yaw = np.unwrap(se3.yaw_of(np.asarray(trajectory.T_world_base)))
+    lo, hi = np.maximum(t - window_s / 2, t[0]), np.minimum(t + window_s / 2, t[-1])
+    span = np.maximum(hi - lo, 1e-9)
+    return (np.interp(hi, t, yaw) - np.interp(lo, t, yaw)) / span
 
 
 def place_scan(scan: Sweep, trajectory: TimedPoses, T_base_sensor: F64, config: TrajectoryConfig,
@@ -82,10 +99,25 @@ def assemble_pushbroom(scans: Iterable[Sweep], trajectory: TimedPoses, rig: Rig,
         raise InputError("assemble_pushbroom: empty trajectory")
     buf: list[F64] = []
     n = 0
+    rate = yaw_rate(trajectory, config.pushbroom.yaw_rate_window_s)
+    limit = config.pushbroom.max_yaw_rate_rad_s
+    xy = np.asarray(trajectory.T_world_base)[:, :2, 3]
+    travelled = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))]  # path length at the poses
+    last: dict[str, float] = {}  # path length at each sensor's last kept sweep
     for scan in scans:
         if scan.sensor not in rig:
             raise InputError(f"assemble_pushbroom: sensor {scan.sensor!r} of the scan at t={scan.t} is not in rig.yaml "
                              f"(known: {', '.join(sorted(rig.sensors))})")
+        if limit is not None and abs(float(np.interp(scan.t, trajectory.t, rate))) > limit:
+            if report is not None:
+                report.n_dropped_turning += 1
+            continue
+        at = float(np.interp(scan.t, trajectory.t, travelled))
+        if scan.sensor in last and at - last[scan.sensor] < config.pushbroom.min_travel_m:
+            if report is not None:
+                report.n_dropped_still += 1
+            continue
+        last[scan.sensor] = at
         pts = place_scan(scan, trajectory, rig[scan.sensor].T_base_sensor, config, report)
         if pts.shape[0]:
             buf.append(pts)

@@ -88,3 +88,37 @@ def test_pushbroom_drops_points_outside_the_trajectory_and_names_unknown_scanner
     bad = Sweep(t=0.5, sensor="lidar_rear", kind="scan", points_xyz=np.ones((3, 3)), point_dt=np.zeros(3))
     with pytest.raises(InputError, match="lidar_rear"):
         list(assemble_pushbroom([bad], traj, rig(), TrajectoryConfig()))
+
+
+def test_sweeps_fired_in_a_turn_are_left_out() -> None:
+    """Straight for 4 s, a turn at 0.3 rad/s (a U-turn's rate) for 4 s, straight again: only the turn's scans go."""
+    t = np.arange(0.0, 12.0, 0.05)
+    yaw = 0.3 * np.clip(t - 4.0, 0.0, 4.0)
+    T = se3.pose2(0.28 * t, np.zeros_like(t), yaw)
+    traj = Trajectory(t=t, T_world_base=T)
+    sweeps = [Sweep(float(s), "lidar_centre", "scan", np.array([[1.0, 0.0, 0.0], [1.2, 0.1, 0.0]]), None)
+              for s in np.arange(0.0, 11.9, 0.1)]
+    report = PushbroomReport()
+    kept = np.concatenate(list(assemble_pushbroom(sweeps, traj, rig(), TrajectoryConfig(), report)))
+    turning = sum(abs(np.interp(s.t, t, np.gradient(yaw, t))) > 0.15 for s in sweeps)
+    assert report.n_dropped_turning > 0 and abs(report.n_dropped_turning - turning) <= 10  # the 1 s window blurs the edges
+    assert report.n_scans == len(sweeps) - report.n_dropped_turning and len(kept) == 2 * report.n_scans
+    everything = PushbroomReport()
+    list(assemble_pushbroom(sweeps, traj, rig(), TrajectoryConfig(pushbroom={"max_yaw_rate_rad_s": None}), everything))
+    assert everything.n_dropped_turning == 0 and everything.n_scans == len(sweeps)
+
+
+def test_sweeps_of_a_standing_platform_are_kept_once_per_sensor() -> None:
+    """2 s standing, then 0.28 m/s: of the standing scans each sensor keeps its first; every moving scan is kept."""
+    t = np.arange(0.0, 6.0, 0.05)
+    T = se3.pose2(0.28 * np.clip(t - 2.0, 0.0, None), np.zeros_like(t), np.zeros_like(t))
+    traj = Trajectory(t=t, T_world_base=T)
+    pts = np.array([[1.0, 0.0, 0.0]])
+    sweeps = [Sweep(float(s), name, "scan", pts, None) for s in np.arange(0.0, 5.9, 0.04) for name in ("lidar_left", "lidar_right")]
+    report = PushbroomReport()
+    list(assemble_pushbroom(sweeps, traj, rig(), TrajectoryConfig(), report))
+    standing = sum(s.t <= 2.0 for s in sweeps)
+    assert report.n_dropped_still == standing - 2 and report.n_scans == len(sweeps) - standing + 2  # 1.1 cm per scan > 5 mm
+    every = PushbroomReport()
+    list(assemble_pushbroom(sweeps, traj, rig(), TrajectoryConfig(pushbroom={"min_travel_m": 0.0}), every))
+    assert every.n_dropped_still == 0 and every.n_scans == len(sweeps)
