@@ -21,8 +21,9 @@ its Gazebo rows). Here k comes from the data:
 3. the points are assigned to the peaks by the power diagram of the peak
    discs (|p - c|^2 - r^2: the radical axis between touching plants, through
    the points where their outlines meet), then re-assigned with the measured
-   circles for `refine_iterations` rounds. `split_method="kmeans"` runs the
-   seed's K-means instead (scipy.cluster.vq.kmeans2 started at the peaks): its
+   circles for `refine_iterations` rounds; two parts whose circles hold each
+   other's centre are one plant (touching plants meet at their outlines).
+   `split_method="kmeans"` runs the seed's K-means instead (scipy.cluster.vq.kmeans2 started at the peaks): its
    Voronoi cut between centroids hands the edge of the bigger of two touching
    plants to the smaller one (the test field measures both);
 4. each plant grows by the weaker points (over `grow_sigmas` sigma, chained to
@@ -178,6 +179,30 @@ def _split_group(xyz: NDArray[np.float64], config: PlantsConfig) -> list[NDArray
             break
         labels = new
     return [np.flatnonzero(labels == i) for i in np.unique(labels)]
+
+
+def _merge_nested(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], config: PlantsConfig
+                  ) -> tuple[list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], int]:
+    """Plants (centre, R, points) whose circles hold each other's centre, merged (closest pair first), and how many
+    merges: touching plants meet at their outlines, so neither centre lies inside the other's circle; a lobe of one
+    plant that a noisy footprint or a DBSCAN gap split off does (demo date: a 5 cm plant as two, 4 cm apart)."""
+    found = list(found)
+    n = 0
+    while len(found) > 1:
+        c = np.array([f[0] for f in found])
+        r = np.array([f[1] for f in found])
+        d = np.linalg.norm(c[:, None] - c[None], axis=2)
+        nested = (d < np.maximum(r[:, None], r[None])) & ~np.eye(len(found), dtype=bool)
+        if not nested.any():
+            break
+        i, j = np.unravel_index(np.argmin(np.where(nested, d, np.inf)), d.shape)
+        i, j = int(min(i, j)), int(max(i, j))
+        pts = np.concatenate([found[i][2], found[j][2]])
+        centre, radius = _measure(pts[:, :2], pts[:, 2], config.centre_method, config.trim_points, config.trim_m)
+        found[i] = (centre, radius, pts)
+        del found[j]
+        n += 1
+    return found, n
 
 
 def _outside_neighbours(
@@ -374,6 +399,9 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         found = _grown(found, weak, centres, radii, config)
         centres = np.array([c for c, _, _ in found]).reshape(-1, 2)
         radii = np.array([r for _, r, _ in found])
+    found, n_merged = _merge_nested(found, config)
+    centres = np.array([c for c, _, _ in found]).reshape(-1, 2)
+    radii = np.array([r for _, r, _ in found])
     z_base = gpc.ground_height_at(centres) + soil.at(centres) if len(found) else np.zeros(0)
     tree = cKDTree(all_pts[:, :2]) if len(found) else None
     reach = config.soil_ring_gap_m + config.soil_ring_width_m
@@ -426,6 +454,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
                 "height_threshold_median_m": float(np.median(threshold)) if len(threshold) else config.min_height_m,
                 "n_groups": n_groups,
                 "n_groups_split": n_split,
+                "n_parts_merged": n_merged,
                 "n_slender_dropped": n_slender,
                 "n_low_dropped": n_low,
                 "n_steep_dropped": n_steep,

@@ -6,6 +6,7 @@ from typing import Any
 
 import farm_field as ff
 import numpy as np
+import pytest
 from scipy.spatial import cKDTree
 
 from stages.gpc import Gpc
@@ -130,3 +131,25 @@ def test_plants_far_from_the_surveyed_path_are_dropped(gpc: Gpc, field: ff.Field
     assert len(near) == len(first) and report["n_far_dropped"] == len(everything) - len(first) > 0, report
     within = sum(abs(y - first_y) <= 3.0 for y in ys)  # the default 3 m, across the rows from the line
     assert len(detect_plants(gpc, PlantsConfig(), {}, path_xy=path)) == within
+
+
+def _disc(rng: np.random.Generator, cx: float, cy: float, r: float, n: int = 300) -> np.ndarray:
+    a, d = rng.uniform(0, 2 * np.pi, n), r * np.sqrt(rng.uniform(0, 1, n))
+    return np.column_stack([cx + d * np.cos(a), cy + d * np.sin(a), rng.uniform(0.02, 0.08, n)])
+
+
+def test_a_split_off_lobe_is_merged_back_and_touching_plants_are_not() -> None:
+    from stages.plants.detect import _measure, _merge_nested
+
+    rng = np.random.default_rng(3)
+    config = PlantsConfig()
+
+    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
+        return c, r, p
+    lobe = [plant(_disc(rng, 0.0, 0.0, 0.05)), plant(_disc(rng, 0.03, 0.0, 0.02, 80))]  # its centre inside the plant
+    merged, n = _merge_nested(lobe, config)
+    assert n == 1 and len(merged) == 1 and len(merged[0][2]) == 380 and merged[0][1] == pytest.approx(0.05, abs=0.005)
+    touching = [plant(_disc(rng, 0.0, 0.0, 0.045)), plant(_disc(rng, 0.09, 0.0, 0.045))]  # outlines meet
+    kept, n = _merge_nested(touching, config)
+    assert n == 0 and len(kept) == 2
