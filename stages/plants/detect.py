@@ -191,12 +191,14 @@ def _merge_nested(found: list[tuple[NDArray[np.float64], float, NDArray[np.float
     while len(found) > 1:
         c = np.array([f[0] for f in found])
         r = np.array([f[1] for f in found])
-        d = np.linalg.norm(c[:, None] - c[None], axis=2)
-        nested = (d < np.maximum(r[:, None], r[None])) & ~np.eye(len(found), dtype=bool)
+        pairs = cKDTree(c).query_pairs(float(r.max()), output_type="ndarray")  # only plants within reach of another
+        if not len(pairs):
+            break
+        d = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1)
+        nested = d < np.maximum(r[pairs[:, 0]], r[pairs[:, 1]])
         if not nested.any():
             break
-        i, j = np.unravel_index(np.argmin(np.where(nested, d, np.inf)), d.shape)
-        i, j = int(min(i, j)), int(max(i, j))
+        i, j = (int(v) for v in sorted(pairs[int(np.argmin(np.where(nested, d, np.inf)))]))
         pts = np.concatenate([found[i][2], found[j][2]])
         centre, radius = _measure(pts[:, :2], pts[:, 2], config.centre_method, config.trim_points, config.trim_m)
         found[i] = (centre, radius, pts)
