@@ -79,11 +79,13 @@ def test_lidar_steps_on_a_short_demo_survey(tmp_path: Path) -> None:
     assert t["rmse_horizontal_cm"] < 300 * np.sqrt(2) * h_acc  # measured 209 cm (44 cm on another date)
     metrics = json.loads((ev.path / "metrics.json").read_text())
     print(f"metrics: {json.dumps(metrics)}; L-PC: {json.dumps(report.get('lpc'))}")
-    assert plants.report()["n_plants"] > 20  # measured ~200 before the soil model (precision 0.13), now fewer
+    # 15 s see part of the first lane's rows only (recall is against all 82 plants): measured ~200 before the soil
+    # model (precision 0.13), 19 with the ground refinement and the G-PC's turn/standstill rules (precision 1.0)
+    assert plants.report()["n_plants"] >= 15
     for k in ("plant_precision", "plant_recall", "plant_f1", "centre_error_median_cm", "radius_error_median_cm",
               "height_error_median_cm"):
         assert k in metrics, k
-    assert metrics["plant_f1"] > 0.3  # measured 0.47
+    assert metrics["plant_f1"] > 0.3 and metrics["plant_precision"] >= 0.9  # measured 0.38 and 1.0
     assert metrics["centre_error_median_cm"] < 10.0  # bounded by the 10 cm match radius; measured 5.9
     assert report["lpc"]["n_queries"] >= 1
 
