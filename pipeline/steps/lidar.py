@@ -421,13 +421,14 @@ def _truth_to_map(trajectory: StageResult, truth_trajectory: Trajectory) -> tupl
     inside = (gt_t >= fused.t[0]) & (gt_t <= fused.t[-1])
     est = se3.interpolate(fused.t, fused.T_world_base, gt_t[inside])[:, :3, 3]
     true = np.asarray(truth_trajectory.T_world_base)[inside, :3, 3]
-    A, _ = align_2d(true, est, np.full(len(est), 0.01), iterations=1)
     xy = true[:, :2] - true[:, :2].mean(0)
     narrow = 2 * float(np.sqrt(np.linalg.eigvalsh(xy.T @ xy / max(len(xy), 1))[0])) if len(xy) > 2 else 0.0
     if narrow >= MIN_AREA_SPREAD_M:
         S = umeyama(true, est, scale=1.0)
         A = np.eye(4)
         A[:3, :3], A[:3, 3] = S.R, S.t
+    else:
+        A, _ = align_2d(true, est, np.full(len(est), 0.01), iterations=1)
     rms = lambda d: float(np.sqrt(np.mean(np.sum(d**2, 1)))) * 100  # noqa: E731
     return A, {"n": int(inside.sum()), "rmse_cm": rms(est - true), "rmse_horizontal_cm": rms((est - true)[:, :2]),
                "rmse_aligned_cm": rms(est - se3.transform(A, true)), "max_cm": float(np.linalg.norm(est - true, axis=1).max()) * 100,
