@@ -330,14 +330,19 @@ else:
         ax.text(0.5, 0.5, "corrections absent", ha="center", transform=ax.transAxes)
     ax = axes[1]
     rmse = merge.get("trajectory_rmse_cm") or {}
+    located = {d: v.get("position_error_cm", {}).get("median") for d, v in (merge.get("localisation") or {}).items()}
     if rmse:
         rd = sorted(rmse)
-        ax.bar(range(len(rd)), [rmse[d] for d in rd], color="C4")
+        ax.bar(np.arange(len(rd)) - 0.2, [rmse[d] for d in rd], 0.4, color="C4", label="trajectory RMSE")
         for k, d in enumerate(rd):
-            ax.annotate(f"{rmse[d]:.1f}", (k, rmse[d]), ha="center", va="bottom", fontsize=8)
+            ax.annotate(f"{rmse[d]:.1f}", (k - 0.2, rmse[d]), ha="center", va="bottom", fontsize=8)
+        med = [(k, located[d]) for k, d in enumerate(rd) if located.get(d) is not None]
+        if med:  # the date's queries relocalised in the merged version (metrics merge.localisation)
+            ax.bar([k + 0.2 for k, _ in med], [v for _, v in med], 0.4, color="C5", label="query error median, merged map")
+        ax.legend(fontsize=8)
         ax.set_xticks(range(len(rd)), rd, rotation=30, ha="right")
         ax.set_ylabel("cm")
-        ax.set_title("trajectory RMSE per date (ground truth)")
+        ax.set_title("per date against ground truth, in the merged map")
     else:
         ax.text(0.5, 0.5, "trajectory_rmse_cm absent\n(no ground truth, or one date)", ha="center", transform=ax.transAxes)
         ax.set_title("trajectory RMSE per date")

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import tempfile
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -73,16 +74,28 @@ def answer_pose(T_world_cam: NDArray[np.float64], rig: dict[str, Any] | None) ->
     return T, frame, float(np.degrees(np.arctan2(forward[1], forward[0])))
 
 
-def answer_for(version: MapVersion, image_rgb: NDArray[np.uint8]) -> dict[str, Any]:
-    """The localisation answer of one image (H, W, 3) RGB in `version`."""
-    from stages.grid import cell_of, direction_of
-    from stages.reloc import RelocConfig, Relocalizer, load_index
+def reloc_indices(files: Iterable[str], dates: Sequence[str]) -> list[tuple[str, str]]:
+    """(date, reloc_index.npz path inside the version) of each date that has one, newest first: reloc/ is the
+    version's newest date (the map robots mostly see), dates/<date>/reloc/ each earlier date of the season."""
+    names = set(files)
+    out = [(dates[-1], "reloc/reloc_index.npz")] if dates and "reloc/reloc_index.npz" in names else []
+    return out + [(d, f"dates/{d}/reloc/reloc_index.npz") for d in sorted(dates[:-1], reverse=True)
+                  if f"dates/{d}/reloc/reloc_index.npz" in names]
 
-    if "reloc/reloc_index.npz" not in version.files:
+
+def answer_for(version: MapVersion, image_rgb: NDArray[np.uint8]) -> dict[str, Any]:
+    """The localisation answer of one image (H, W, 3) RGB in `version`: tried against the newest date's keyframes,
+    then each earlier date's (stages.reloc.localize_in_order); `map_date` names the date that answered."""
+    from stages.grid import cell_of, direction_of
+    from stages.reloc import RelocConfig, Relocalizer, load_index, localize_in_order
+
+    indices = reloc_indices(version.files, version.dates)
+    if not indices:
         return {"ok": False, "reason": f"map version {version.name} has no relocalisation index",
                 "map_version": version.name}
-    index = load_index(version.local_path("reloc/reloc_index.npz").parent)
-    result = Relocalizer(index, RelocConfig(), None).localize(image_rgb)
+    config = RelocConfig()
+    relocalizers = [(d, Relocalizer(load_index(version.local_path(rel).parent), config, None)) for d, rel in indices]
+    date, result = localize_in_order(relocalizers, image_rgb)
     if not result.ok:
         return {"ok": False, "reason": result.reason, "map_version": version.name}
     grids = _grids(version)
@@ -92,7 +105,7 @@ def answer_for(version: MapVersion, image_rgb: NDArray[np.uint8]) -> dict[str, A
     first = grids[min(grids)] if grids else None
     return {"ok": True, "x": round(x, 3), "y": round(y, 3), "z": round(z, 3), "yaw_deg": round(yaw, 2), "frame": frame,
             "cell": cells, "direction": direction_of(first, result.T_world_cam[:3, :3]) if first else None,
-            "inliers": int(result.inliers), "map_version": version.name}
+            "inliers": int(result.inliers), "map_version": version.name, "map_date": date}
 
 
 def localize_image(store: str | Path, field: str, image: Path, version: str = "latest") -> dict[str, Any]:

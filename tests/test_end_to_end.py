@@ -82,7 +82,15 @@ def test_refresh_adds_each_ready_date_and_merges_the_season(demo_season: DemoSea
     assert merge["visual"]["ok"] and merge["visual"]["inliers"] >= 6  # the new date relocalised in v0002's map
     # one alignment fits every date (each date alone carries its own ~2 m GNSS bias)
     assert set(merge["trajectory_rmse_cm"]) == set(latest.dates)
-    assert max(merge["trajectory_rmse_cm"].values()) < 15.0
+    assert max(merge["trajectory_rmse_cm"].values()) < 5.0  # issue 5's target per date (1.0 / 0.6 / 0.5 cm measured)
+    # every date's queries relocalised in the merged version, judged where the merge put that date
+    assert set(merge["localisation"]) == set(latest.dates)
+    for date, loc in merge["localisation"].items():
+        assert loc["cells"]["0.3"]["localised"] == loc["cells"]["0.3"]["queries"] >= 1, date
+        assert loc["position_error_cm"]["max"] < 5.0, (date, loc["position_error_cm"])
+    # each earlier date keeps its relocalisation index, moved into the season frame
+    assert all(f"dates/{d}/reloc/reloc_index.npz" in latest.files for d in latest.dates[:-1])
+    assert f"dates/{latest.dates[-1]}/reloc/reloc_index.npz" not in latest.files  # the newest is reloc/
     assert {"season.json", "posegraph.g2o"} <= set(latest.files)
     # the refreshed dates have no lidar map: the first date's G-PC is carried forward, so clouds still localise
     first = load_map(demo_season.store, "demo", "v0001")

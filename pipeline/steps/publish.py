@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from pipeline.artefacts import StageResult
 from pipeline.config import FarmmapConfig
 from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
+from pipeline.steps.season_eval import season_localisation, season_rmse, season_truth
 from pipeline.store import MapStore
 from pipeline.runlog import event
 
@@ -211,7 +212,8 @@ def _stage_merged(staging: Path, merged: Any, ref: SurveyRef, field: Any, frame:
     from pipeline.steps.season import season_json
     from stages.grid import destinations_json, destinations_table, moved_grid
     from stages.grid import io as grid_io
-    from stages.reloc import run_reloc_index, save_index
+    from pipeline.localize import reloc_indices
+    from stages.reloc import load_index, moved_index, run_reloc_index, save_index
     from stages.season import write_posegraph
     from stages.sfm import keyframe_rows, write_model
     from stages.sfm.io import KEYFRAMES_CSV_HEADER
@@ -223,9 +225,13 @@ def _stage_merged(staging: Path, merged: Any, ref: SurveyRef, field: Any, frame:
     write_model(rec, staging / "sfm")
     index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
     save_index(index.index, staging / "reloc")
+    parent = merged.parent
+    if parent is not None:  # every earlier date's index stays, under dates/<date>/reloc, moved by its change
+        for date, rel in reloc_indices(parent.files, parent.dates):
+            delta = merged.corrections[date] @ np.linalg.inv(merged.previous_corrections[date])
+            save_index(moved_index(load_index(parent.local_path(rel).parent), delta), staging / "dates" / date / "reloc")
     times = {r["image"]: float(r["t"]) for r in read_csv(sfm.path / "keyframes.csv")}
     rows = keyframe_rows(rec, times, ref.date)
-    parent = merged.parent
     if parent is not None and "keyframes.csv" in parent.files:
         import csv
         import io
@@ -268,32 +274,6 @@ def _season_plants(staging: Path, merged: Any, frame: Any) -> None:
                  "properties": {"plant_id": r[0], "radius_m": float(r[3]), "height_m": float(r[4]), "first_seen": r[5],
                                 "last_seen": r[6], "growth": growth[r[0]]}} for r, la, lo in zip(rows, lat, lon)]
     (staging / "plants.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": features}))
-
-
-def _season_truth_rmse(staging: Path, ref: SurveyRef, config: FarmmapConfig) -> dict[str, float]:
-    """Per date of the merged version whose survey has ground truth: its keyframes' base_link RMSE (cm) after one
-    similarity over all dates (stages.evaluate.season_rmse_cm), issue 5's "trajectory RMSE per date"."""
-    from pipeline.steps.camera import camera_keyframes
-    from pipeline.survey import open_survey
-    from stages.evaluate import interpolate_positions, season_rmse_cm
-
-    rig = json.loads((staging / "rig.json").read_text()) if (staging / "rig.json").exists() else {}
-    T_cam_base = np.linalg.inv(np.asarray(rig["camera"], float)) if "camera" in rig else np.eye(4)
-    rows, times, T = camera_keyframes(staging / "keyframes.csv")
-    dates = np.array([r["date"] for r in rows])
-    mapped, true = {}, {}
-    for date in sorted(set(dates)):
-        path = ref.surveys_root / ref.field / date
-        if not path.is_dir():
-            continue
-        truth = open_survey(path, config.validate_, validate=False).ground_truth()
-        if truth is None or truth.trajectory is None:
-            continue
-        on = dates == date
-        mapped[date] = (T[on] @ T_cam_base)[:, :3, 3]
-        true[date] = interpolate_positions(times[on], np.asarray(truth.trajectory.t),
-                                           np.asarray(truth.trajectory.T_world_base)[:, :3, 3])
-    return season_rmse_cm(mapped, true) if len(mapped) > 1 else {}
 
 
 def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest: StageResult,
@@ -359,8 +339,11 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
                  "n_cross_outliers": report.get("n_cross_outliers"),
                  "corrections": {d: v["correction"] for d, v in report["dates"].items()},
                  "placed_by": {d: v["placed_by"] for d, v in report["dates"].items()}}
-        if rmse := _season_truth_rmse(staging, ref, config):
+        truths = season_truth(staging, ref, config)
+        if rmse := season_rmse(truths):
             merge["trajectory_rmse_cm"] = rmse
+        if localisation := season_localisation(staging, ref.date, truths, config):
+            merge["localisation"] = localisation
         if np.isfinite(report.get("plant_centre_consistency_rms_m") or np.nan):  # absent without plants on two dates
             merge["plant_centre_consistency_rms_cm"] = report["plant_centre_consistency_rms_m"] * 100.0
         metrics = {"dates": {**earlier, ref.date: date_metrics}, "merge": merge,

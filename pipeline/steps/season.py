@@ -99,15 +99,17 @@ def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResu
 def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, keyframes: StageResult,
             sfm: StageResult, config: FarmmapConfig):
     """The visual cross-date constraint: up to visual.max_keyframes of the date's keyframes relocalised in the
-    parent's camera map (its relocalisation index)."""
+    parent's camera map (its relocalisation indices, newest date first, as pipeline.localize answers)."""
     import cv2
 
-    from stages.reloc import Relocalizer, load_index
+    from pipeline.localize import reloc_indices
+    from stages.reloc import Relocalizer, load_index, localize_in_order
     from stages.season import visual_constraint
 
-    if "reloc/reloc_index.npz" not in parent.files:
+    indices = reloc_indices(parent.files, parent.dates)
+    if not indices:
         return None, {"ok": False, "reason": f"version {parent.name} has no relocalisation index"}
-    reloc = Relocalizer(load_index(parent.local_path("reloc/reloc_index.npz").parent), config.reloc, None)
+    relocs = [(d, Relocalizer(load_index(parent.local_path(rel).parent), config.reloc, None)) for d, rel in indices]
     names, _, T_cam = _camera_keyframes(sfm)
     pick = np.unique(np.linspace(0, len(names) - 1, min(config.season.visual.max_keyframes, len(names))).astype(int))
     own, prev = [], []
@@ -115,11 +117,11 @@ def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, key
         bgr = cv2.imread(str(keyframes.path / "images" / names[i]))
         if bgr is None:
             continue
-        answer = reloc.localize(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
+        _, answer = localize_in_order(relocs, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
         if answer.ok:
-            own.append(T_cam[i, :3, 3])
-            prev.append(answer.position)
-    constraint, report = visual_constraint(np.array(own).reshape(-1, 3), np.array(prev).reshape(-1, 3), T_parent_ref,
+            own.append(T_cam[i])
+            prev.append(answer.T_world_cam)
+    constraint, report = visual_constraint(np.array(own).reshape(-1, 4, 4), np.array(prev).reshape(-1, 4, 4), T_parent_ref,
                                            ref_date, date, config.season.visual)
     return constraint, {**report, "tried": int(len(pick)), "relocalised": len(own)}
 

@@ -141,15 +141,19 @@ def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid
     return out
 
 
+def season_alignment(map_xyz: dict[str, NDArray[np.float64]], true_xyz: dict[str, NDArray[np.float64]]) -> Similarity:
+    """ONE similarity truth -> merged map fitted over every date's keyframes together (map_xyz / true_xyz: date ->
+    (K, 3)), the frame in which a merged season is judged."""
+    dates = sorted(set(map_xyz) & set(true_xyz))
+    return umeyama(np.vstack([true_xyz[d] for d in dates]), np.vstack([map_xyz[d] for d in dates]))
+
+
 def season_rmse_cm(map_xyz: dict[str, NDArray[np.float64]], true_xyz: dict[str, NDArray[np.float64]]) -> dict[str, float]:
     """Per date, the keyframe RMSE (cm) after ONE similarity fitted over every date's keyframes together: how far
     the merged season's dates agree with the truth and so with each other (each date's own GNSS bias, a few
     metres, shows here unless the merge removed it). map_xyz / true_xyz: date -> (K, 3)."""
-    dates = sorted(set(map_xyz) & set(true_xyz))
-    if not dates:
+    if not set(map_xyz) & set(true_xyz):
         return {}
-    m = np.vstack([map_xyz[d] for d in dates])
-    to_true = umeyama(m, np.vstack([true_xyz[d] for d in dates]))
+    to_true = season_alignment(map_xyz, true_xyz).inverse()
     return {d: float(np.sqrt(np.mean(np.sum((to_true.apply(map_xyz[d]) - true_xyz[d]) ** 2, axis=1)))) * 100.0
-            for d in dates}
-
+            for d in sorted(set(map_xyz) & set(true_xyz))}

@@ -14,7 +14,7 @@ so the robot needs neither the database nor the keyframe images.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -145,6 +145,14 @@ def build_reloc_index(reconstruction: pycolmap.Reconstruction, image_dir: Path, 
         meta={"source": "database" if from_db is not None else "extracted", "keyframes": len(names),
               "descriptors": int(len(pid)), "points": int(len(point3D_ids))},
     )
+
+
+def moved_index(index: RelocIndex, T: NDArray[np.float64]) -> RelocIndex:
+    """The index with its keyframe centres and 3-D points moved by the rigid T (4, 4), e.g. a date's correction
+    when the seasonal merge moves that date into the common frame; descriptors are unchanged."""
+    R, t = np.asarray(T, dtype=np.float64)[:3, :3], np.asarray(T, dtype=np.float64)[:3, 3]
+    return replace(index, centres=index.centres @ R.T + t, points_xyz=index.points_xyz @ R.T + t,
+                   _unit_descriptors=index._unit_descriptors)
 
 
 def save_index(index: RelocIndex, folder: Path) -> Path:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -222,6 +223,41 @@ def localize_image(image_rgb: NDArray[np.uint8], camera: Calibration | pycolmap.
     camera None: the map's camera; points None: the index's own 3-D points (see `points_of`).
     """
     return Relocalizer(index, config, points).localize(image_rgb, camera, prior_xy)
+
+
+def localize_in_order(relocalizers: Sequence[tuple[str, Relocalizer]], image_rgb: NDArray[np.uint8],
+                      camera: Calibration | pycolmap.Camera | None = None) -> tuple[str | None, RelocResult]:
+    """A season's query image: its features extracted once, then localize_features_in_order."""
+    if not relocalizers:
+        raise RelocError("localize_in_order: no relocalisation index")
+    first = relocalizers[0][1]
+    gray = to_gray(image_rgb)
+    cam = query_camera(camera, first.index, gray.shape[1], gray.shape[0])
+    with first._blas_limit():
+        xy, desc = extract(first.sift, gray)
+    return localize_features_in_order(relocalizers, xy, desc, cam, gray)
+
+
+def localize_features_in_order(relocalizers: Sequence[tuple[str, Relocalizer]], xy: NDArray[np.float64],
+                               descriptors: NDArray[np.uint8], camera: pycolmap.Camera,
+                               gray: NDArray[np.uint8] | None = None) -> tuple[str | None, RelocResult]:
+    """A season's query tried against each (date, Relocalizer) in the given order (newest date first): the first
+    pose that passes its checks wins and names its date. None and a failure whose reason names every date's when
+    no date localises it.
+
+    Decision: first success, not the most inliers over all dates. A robot's query looks like the newest date
+    (the version it loads was published after its last survey), so one date is matched in the common case; a
+    date's checks (inliers, inlier ratio, reprojection error) already reject a wrong pose."""
+    if not relocalizers:
+        raise RelocError("localize_in_order: no relocalisation index")
+    reasons, result = [], None
+    for date, reloc in relocalizers:
+        result = reloc.localize_features(xy, descriptors, camera, gray=gray)
+        if result.ok:
+            return date, result
+        reasons.append(f"{date}: {result.reason}")
+    assert result is not None
+    return None, RelocResult(False, None, None, None, result.inliers, "; ".join(reasons), result.matches)
 
 
 class _Clock:

@@ -4,11 +4,18 @@ The camera maps of two dates are each georegistered with their own GNSS bias
 (~2 m), and plant centres need the lidar map; but the soil, posts and the shed
 look alike from one date to the next, so the new date's keyframes relocalise
 in the previous version's camera map (stages.reloc). Each relocalised keyframe
-pairs its camera centre in the new date's own frame with its centre in the
-previous map; a robust similarity over the pairs (RANSAC, stages.sfm.sim3) must
-find a scale of one (both maps are metric) and then a rigid fit on its inliers
-is the constraint. On two simulated 20 s dates: 12 of 12 keyframes relocalised,
-the transform within 4.5 cm of the true one, against 2.3 m for GNSS alone.
+pairs its camera pose in the new date's own frame with its pose in the previous
+map. A robust similarity over the camera centres (RANSAC, stages.sfm.sim3) picks
+the pairs that agree and must find a scale of one (both maps are metric); the
+rigid fit on those inliers is the constraint. That fit uses each keyframe's
+orientation as well as its centre (each pose stands for its centre and the tips
+of its three axes, AXIS_M long): a survey along one row has collinear camera
+centres, which leave the rotation about the row free, and a roll of 7.5 deg
+there (what centres alone gave on two simulated 20 s dates) carries base_link,
+1 m below the camera, 13 cm sideways. On three 20 s demo dates (36 of 36
+keyframes relocalised) the trajectory RMSE per date after the merge is 1.0, 0.6
+and 0.5 cm with the orientations, 2.1, 5.9 and 7.4 cm with centres alone, and
+the dates' GNSS offsets differ by 2.3 m.
 """
 
 from __future__ import annotations
@@ -21,13 +28,22 @@ from stages.season.types import F64, CrossDateConstraint
 from stages.sfm.sim3 import robust_sim3
 
 
-def visual_constraint(own_xyz: F64, previous_xyz: F64, T_previous_ref: F64, date_ref: str, date_new: str,
+AXIS_M = 1.0  # length of the axes that stand for a keyframe's orientation in the rigid fit (base_link is ~1 m away)
+
+
+def _with_axes(T: F64) -> F64:
+    """Centre and axis tips (N, 4, 3) of camera poses T (N, 4, 4)."""
+    return np.concatenate([T[:, None, :3, 3], T[:, None, :3, 3] + AXIS_M * np.swapaxes(T[:, :3, :3], 1, 2)], axis=1)
+
+
+def visual_constraint(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref: str, date_new: str,
                       config: VisualConfig) -> tuple[CrossDateConstraint | None, dict[str, object]]:
-    """The constraint date_ref <- date_new from camera centres own_xyz (N, 3) of the new date's keyframes (its own
-    frame) and previous_xyz (N, 3), the same keyframes relocalised in the previous map, whose frame maps into
+    """The constraint date_ref <- date_new from camera poses own_T (N, 4, 4) of the new date's keyframes (its own
+    frame) and previous_T (N, 4, 4), the same keyframes relocalised in the previous map, whose frame maps into
     date_ref's own frame by inv(T_previous_ref) (T_previous_ref: date_ref's own frame -> the previous map's).
     None (with the reason in the report) when too few pairs agree or the scale is not one."""
-    own, prev = np.asarray(own_xyz, float).reshape(-1, 3), np.asarray(previous_xyz, float).reshape(-1, 3)
+    own_T, prev_T = np.asarray(own_T, float).reshape(-1, 4, 4), np.asarray(previous_T, float).reshape(-1, 4, 4)
+    own, prev = own_T[:, :3, 3], prev_T[:, :3, 3]
     report: dict[str, object] = {"pairs": int(len(own))}
     if len(own) < config.min_pairs:
         return None, {**report, "ok": False, "reason": f"{len(own)} relocalised keyframes < min_pairs {config.min_pairs}"}
@@ -39,15 +55,19 @@ def visual_constraint(own_xyz: F64, previous_xyz: F64, T_previous_ref: F64, date
     report.update(inliers=int(inl.sum()), scale=scale)
     if abs(scale - 1.0) > config.max_scale_error:
         return None, {**report, "ok": False, "reason": f"scale {scale:.4f} between two metric maps"}
-    T_prev_new = kabsch_3d(own[inl], prev[inl], np.ones(int(inl.sum())))
+    src, dst = _with_axes(own_T[inl]).reshape(-1, 3), _with_axes(prev_T[inl]).reshape(-1, 3)
+    T_prev_new = kabsch_3d(src, dst, np.ones(len(src)))
     res = np.linalg.norm(own[inl] @ T_prev_new[:3, :3].T + T_prev_new[:3, 3] - prev[inl], axis=1)
     rms = float(np.sqrt(np.mean(res**2)))
+    # the rotation each pair alone gives, against the fit's: how well the orientations agree
+    dR = np.einsum("ij,njk,nlk->nil", T_prev_new[:3, :3], own_T[inl, :3, :3], prev_T[inl, :3, :3])
+    rot_rms = float(np.sqrt(np.mean(np.arccos(np.clip((np.trace(dR, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)) ** 2)))
     centre = own[inl].mean(axis=0)
     spread = float(np.sqrt(np.mean(np.sum((own[inl] - centre) ** 2, axis=1))))
     # relocalisation errors along one survey are correlated (one map), so the pairs are not counted as independent
     sigma_t = max(rms, config.min_sigma_m)
-    sigma_r = sigma_t / max(spread, 1.0)
+    sigma_r = max(rot_rms, sigma_t / max(spread, 1.0))
     cov = np.diag([sigma_r**2] * 3 + [sigma_t**2] * 3)
-    report.update(ok=True, rms_m=rms, spread_m=spread, sigma_m=sigma_t)
+    report.update(ok=True, rms_m=rms, rotation_rms_deg=float(np.degrees(rot_rms)), spread_m=spread, sigma_m=sigma_t)
     T_ref_new = inv(np.asarray(T_previous_ref, float)) @ T_prev_new
     return CrossDateConstraint(date_ref, date_new, T_ref_new, cov, centre, "visual"), report

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.localize import answer_pose
+from pipeline.localize import answer_pose, reloc_indices
 
 
 def _rz(deg: float) -> np.ndarray:
@@ -37,3 +37,15 @@ def test_without_a_camera_mount_the_answer_says_camera():
         T, frame, yaw = answer_pose(T_world_cam, rig)
         assert frame == "camera" and T is T_world_cam
         assert abs(yaw - 30.0) < 1e-9
+
+
+def test_a_season_version_is_searched_newest_date_first():
+    files = ["reloc/reloc_index.npz", "dates/2018-05-04/reloc/reloc_index.npz", "dates/2018-06-02/reloc/reloc_index.npz",
+             "dates/2018-05-15/grid/occupancy_30cm.json"]  # 2018-05-15 has no index (e.g. published before indices were kept)
+    dates = ["2018-05-04", "2018-05-15", "2018-06-02", "2018-06-15"]
+    assert reloc_indices(files, dates) == [("2018-06-15", "reloc/reloc_index.npz"),
+                                           ("2018-06-02", "dates/2018-06-02/reloc/reloc_index.npz"),
+                                           ("2018-05-04", "dates/2018-05-04/reloc/reloc_index.npz")]
+    assert reloc_indices(files[1:], dates) == [("2018-06-02", "dates/2018-06-02/reloc/reloc_index.npz"),
+                                               ("2018-05-04", "dates/2018-05-04/reloc/reloc_index.npz")]
+    assert reloc_indices([], dates) == [] and reloc_indices(files, []) == []

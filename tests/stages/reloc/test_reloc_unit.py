@@ -10,7 +10,8 @@ from reloc_synthetic import camera, level_camera, scene
 
 from pipeline.errors import InputError
 from pipeline.types import Calibration
-from stages.reloc import RelocConfig, RelocError, Relocalizer, load_index, query_camera, save_index, yaw_deg
+from stages.reloc import (RelocConfig, RelocError, Relocalizer, load_index, localize_features_in_order, moved_index,
+                          query_camera, save_index, yaw_deg)
 from stages.reloc.retrieval import retrieve, thumbnail, vlad
 
 
@@ -147,3 +148,36 @@ def test_query_camera_from_calibration_camera_or_map() -> None:
         Relocalizer(s.index, RelocConfig(), points=moved[:10])
     with pytest.raises(RelocError, match="lacks"):
         Relocalizer(s.index, RelocConfig(), points=pycolmap.Reconstruction())
+
+
+def test_a_moved_index_answers_in_the_moved_frame() -> None:
+    s = scene(seed=2)
+    a = np.radians(30.0)
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = [12.0, -3.0, 0.5]
+    xy, desc = s.query(level_camera(95.0), np.array([2.3, 0.2, 1.0]))
+    before = Relocalizer(s.index, RelocConfig()).localize_features(xy, desc, camera())
+    moved = moved_index(s.index, T)
+    after = Relocalizer(moved, RelocConfig()).localize_features(xy, desc, camera())
+    assert before.ok and after.ok
+    np.testing.assert_allclose(after.T_world_cam, T @ before.T_world_cam, atol=1e-6)
+    np.testing.assert_allclose(moved.centres, s.index.centres @ T[:3, :3].T + T[:3, 3])
+    np.testing.assert_array_equal(moved.descriptors, s.index.descriptors)
+
+
+def test_a_season_query_is_answered_by_the_first_date_that_localises_it() -> None:
+    newest, older = scene(seed=4), scene(seed=5)  # unrelated points and descriptors: two dates' different looks
+    relocs = [("2018-06-02", Relocalizer(newest.index, RelocConfig())), ("2018-05-04", Relocalizer(older.index, RelocConfig()))]
+    R, c = level_camera(90.0), np.array([1.5, 0.3, 1.0])
+    date, r = localize_features_in_order(relocs, *older.query(R, c), camera())  # only the older date sees it
+    assert date == "2018-05-04" and r.ok and np.linalg.norm(r.position - c) < 0.02
+    date, r = localize_features_in_order(relocs, *newest.query(R, c), camera())  # the newest is tried first
+    assert date == "2018-06-02" and r.ok
+    rng = np.random.default_rng(0)
+    junk = (rng.uniform([0, 0], [640, 480], (300, 2)), rng.integers(0, 255, (300, 128)).astype(np.uint8))
+    date, r = localize_features_in_order(relocs, *junk, camera())
+    assert date is None and not r.ok and r.position is None
+    assert "2018-06-02: " in r.reason and "; 2018-05-04: " in r.reason
+    with pytest.raises(RelocError, match="no relocalisation index"):
+        localize_features_in_order([], *junk, camera())

@@ -23,13 +23,40 @@ def _serpentine(n: int = 60) -> np.ndarray:
     return np.column_stack([np.where(np.floor(s) % 2 == 0, (s % 1) * 10, 10 - (s % 1) * 10), 2.0 * np.floor(s), np.full(n, 1.0)])
 
 
+def _poses(xyz: np.ndarray, yaw: float = 0.3) -> np.ndarray:
+    """Camera poses (N, 4, 4) at xyz looking along heading yaw, tilted 27 deg down (the demo rig)."""
+    tilt = np.radians(27.0)
+    R_base_cam = np.array([[0, -np.sin(tilt), np.cos(tilt)], [-1, 0, 0], [0, -np.cos(tilt), -np.sin(tilt)]])
+    T = np.tile(_T(yaw, (0.0, 0.0, 0.0)), (len(xyz), 1, 1))
+    T[:, :3, :3] = T[:, :3, :3] @ R_base_cam
+    T[:, :3, 3] = xyz
+    return T
+
+
+def _moved(T_a_b: np.ndarray, T: np.ndarray, rng: np.random.Generator, sigma_m: float = 0.01,
+           sigma_deg: float = 0.1) -> np.ndarray:
+    """Poses T (N, 4, 4) moved by T_a_b, with relocalisation noise in position and orientation."""
+    out = T_a_b @ T
+    out[:, :3, 3] += rng.normal(0, sigma_m, (len(T), 3))
+    for k in range(len(T)):
+        a = np.radians(rng.normal(0, sigma_deg, 3))
+        Rx = np.array([[1, 0, 0], [0, np.cos(a[0]), -np.sin(a[0])], [0, np.sin(a[0]), np.cos(a[0])]])
+        Ry = np.array([[np.cos(a[1]), 0, np.sin(a[1])], [0, 1, 0], [-np.sin(a[1]), 0, np.cos(a[1])]])
+        out[k, :3, :3] = _T(a[2], (0, 0, 0))[:3, :3] @ Ry @ Rx @ out[k, :3, :3]
+    return out
+
+
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra @ Rb.T) - 1.0) / 2.0, -1.0, 1.0))))
+
+
 def test_recovers_the_transform_through_outliers_and_refuses_bad_scale():
     rng = np.random.default_rng(1)
-    own = _serpentine()
+    own = _poses(_serpentine())
     T_prev_new = _T(0.02, (2.1, -1.4, 0.05))  # new date's frame -> the previous map's (its GNSS biases differ)
     T_prev_ref = _T(-0.01, (0.3, 0.2, 0.0))  # the reference date's own frame -> the previous map (its correction)
-    prev = own @ T_prev_new[:3, :3].T + T_prev_new[:3, 3] + rng.normal(0, 0.01, own.shape)
-    prev[[5, 40]] += [1.0, -0.8, 0.0]  # two wrong relocalisations
+    prev = _moved(T_prev_new, own, rng)
+    prev[[5, 40], :3, 3] += [1.0, -0.8, 0.0]  # two wrong relocalisations
     c, report = visual_constraint(own, prev, T_prev_ref, "2018-05-04", "2018-05-15", VisualConfig())
     assert c is not None and report["ok"] and report["inliers"] == len(own) - 2
     want = inv(T_prev_ref) @ T_prev_new
@@ -37,16 +64,41 @@ def test_recovers_the_transform_through_outliers_and_refuses_bad_scale():
     assert abs(np.arctan2(c.T_a_b[1, 0], c.T_a_b[0, 0]) - np.arctan2(want[1, 0], want[0, 0])) < 1e-3
     assert c.source == "visual" and (c.date_a, c.date_b) == ("2018-05-04", "2018-05-15")
     assert np.all(np.linalg.eigvalsh(c.covariance) > 0)
-    c, report = visual_constraint(own, 1.1 * prev, T_prev_ref, "a", "b", VisualConfig())
+    assert report["rotation_rms_deg"] < 0.5
+    scaled = prev.copy()
+    scaled[:, :3, 3] *= 1.1
+    c, report = visual_constraint(own, scaled, T_prev_ref, "a", "b", VisualConfig())
     assert c is None and "scale" in report["reason"]
     c, report = visual_constraint(own[:4], prev[:4], T_prev_ref, "a", "b", VisualConfig())
     assert c is None and "min_pairs" in report["reason"]
+
+
+def test_a_survey_along_one_row_gets_its_roll_from_the_orientations():
+    """Collinear camera centres leave the rotation about the row free; each keyframe's orientation fixes it, so
+    base_link (1 m below the camera) lands where it belongs and not 13 cm to the side (a 7.5 deg roll)."""
+    rng = np.random.default_rng(3)
+    along = np.linspace(0.0, 6.0, 36)
+    yaw = 0.4
+    own = _poses(np.column_stack([along * np.cos(yaw), along * np.sin(yaw), np.full(36, 1.0)]), yaw)
+    roll = np.radians(3.0)  # the true transform turns about the row as well
+    axis = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    T_prev_new = _T(0.05, (1.2, -0.7, 0.1))
+    T_prev_new[:3, :3] = T_prev_new[:3, :3] @ (np.eye(3) + np.sin(roll) * K + (1 - np.cos(roll)) * K @ K)
+    prev = _moved(T_prev_new, own, rng, sigma_m=0.003)
+    c, report = visual_constraint(own, prev, np.eye(4), "a", "b", VisualConfig())
+    assert c is not None and report["ok"]
+    assert _angle_deg(c.T_a_b[:3, :3], T_prev_new[:3, :3]) < 0.1
+    base_below = np.array([0.0, 0.0, -1.0, 1.0])  # a point 1 m below the first camera, in the new date's frame
+    p = own[0] @ np.array([0.0, 0.0, 0.0, 1.0]) + base_below - np.array([0, 0, 0, 1.0])
+    assert np.linalg.norm((c.T_a_b @ p)[:3] - (T_prev_new @ p)[:3]) < 0.01
 
 
 def test_a_visual_constraint_ties_two_dates_without_plants():
     """Two dates with 2 m GNSS biases of their own and no plants: the visual constraint puts them in one frame."""
     rng = np.random.default_rng(2)
     own = _serpentine(80)
+    cams = _poses(own)
     t = np.arange(len(own), dtype=float)
     biases = {"2018-05-04": np.array([1.5, -1.0, 0.0]), "2018-05-15": np.array([-1.2, 1.6, 0.0])}
     dates = []
@@ -60,8 +112,11 @@ def test_a_visual_constraint_ties_two_dates_without_plants():
     first = merge_season(dates[:1], config)
     C1 = first.corrections["2018-05-04"]
     # the new date's keyframes relocalised in the first version's map: truth + bias_1, then date 1's correction
-    prev = (own + biases["2018-05-04"]) @ C1[:3, :3].T + C1[:3, 3] + rng.normal(0, 0.01, own.shape)
-    c, _ = visual_constraint(own + biases["2018-05-15"], prev, C1, "2018-05-04", "2018-05-15", config.visual)
+    shifted = {d: cams.copy() for d in biases}
+    for d, b in biases.items():
+        shifted[d][:, :3, 3] += b
+    prev = _moved(C1, shifted["2018-05-04"], rng)
+    c, _ = visual_constraint(shifted["2018-05-15"], prev, C1, "2018-05-04", "2018-05-15", config.visual)
     assert c is not None
     stored = SeasonState.from_dict(json.loads(json.dumps(first.state.to_dict())))  # as season.json keeps it
     second = merge_season(dates[1:], config, previous=stored, constraints=[c])
