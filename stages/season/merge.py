@@ -20,7 +20,7 @@ import gtsam
 import numpy as np
 
 from stages.season.config import SeasonConfig
-from stages.season.geometry import apply, yaw_of
+from stages.season.geometry import apply, inv, yaw_of
 from stages.season.plants import (DatePlantFlags, SeasonPlant, TrackBook, assign_date, centre_consistency_rms,
                                   date_flags, season_plants)
 from stages.season.posegraph import (SeasonGraph, build_graph, initial_poses, keyframes_of, optimise, poses_of,
@@ -67,11 +67,13 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
     dates = [k.date for k in kfs]
     cons = list(prev.constraints)
     regs: list[tuple[str, str, Registration]] = []
+    guess = _guessed_corrections(prev, new_dates, constraints)
     for n, dm in enumerate(new_dates):
         slot = len(prev.dates) + n
         earlier = list(range(slot - 1, -1, -1))[: config.register_against]
         for a in earlier:
-            r = register_centres(plants[a].centres, dm.plants.centres, config.registration,
+            initial = inv(guess[dates[a]]) @ guess[dm.date] if dates[a] in guess and dm.date in guess else None
+            r = register_centres(plants[a].centres, dm.plants.centres, config.registration, initial=initial,
                                  ref_structure=structure[a], new_structure=dm.structure)
             regs.append((dates[a], dm.date, r))
             if r.ok:
@@ -98,6 +100,26 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
     report["elapsed_s"] = round(time.perf_counter() - t0, 3)
     return SeasonResult(state, corr, {k.date: k.t for k in kfs}, poses, tuple(regs),
                         season_plants(book, corrected, radius, height, dates[-1]), flags, report, sg, values)
+
+
+def _guessed_corrections(prev: SeasonState, new_dates: Sequence[DateMap],
+                         constraints: Sequence[CrossDateConstraint]) -> dict[str, F64]:
+    """Own frame -> common frame of each date as far as it is known before registering plants: the earlier dates'
+    from their optimised poses, a new date's from a given constraint (e.g. visual) to a date already guessed.
+
+    The plant registration searches max_offset_m and max_yaw_rad around the guess it is given; without one, around
+    identity, i.e. both dates' georegistrations. Two demo dates' own frames differ by 9.5 deg of yaw (their GNSS
+    headings), beyond any plausible yaw search, where the visual constraint puts them within centimetres."""
+    guess = {kf.date: rigid_correction(kf.T_own, T)[0] for kf, T in zip(prev.keyframes, prev.poses)}
+    for dm in new_dates:
+        for c in constraints:
+            if c.date_b == dm.date and c.date_a in guess:
+                guess[dm.date] = guess[c.date_a] @ c.T_a_b
+                break
+            if c.date_a == dm.date and c.date_b in guess:
+                guess[dm.date] = guess[c.date_b] @ inv(c.T_a_b)
+                break
+    return guess
 
 
 def _report(kfs: list, cons: list[CrossDateConstraint], regs: list, lm: dict[str, Any], poses: dict[str, F64],

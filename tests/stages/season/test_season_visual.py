@@ -124,3 +124,44 @@ def test_a_visual_constraint_ties_two_dates_without_plants():
     p2 = second.poses["2018-05-15"][:, :3, 3]
     assert np.sqrt(np.mean(np.sum((p1 - p2) ** 2, axis=1))) < 0.03  # the same places, one frame (was 3.7 m apart)
     assert second.report["cross_date"][0]["source"] == "visual"
+
+
+def test_a_visual_constraint_guides_the_plant_registration_beyond_its_yaw_search():
+    """Two dates whose own frames differ by 0.15 rad of yaw (more than registration.max_yaw_rad searches): alone
+    the plant registration is refused; the visual constraint, 3 cm off, is its initial guess and it then ties the
+    plants to the centres' own noise."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from season_sim import make_season
+
+    season = make_season(seed=11, dates=("2018-05-04", "2018-05-15"), yaw_sigma=0.0)
+    B0, B1 = season.bias
+    turn = _T(0.15, (0.0, 0.0, 0.0))
+    B1 = turn @ B1
+    m1 = season.maps[1]
+    c1 = m1.plants.centres @ turn[:3, :3].T
+    T1 = turn @ m1.T_world_base
+    g1 = m1.gnss.xyz @ turn[:3, :3].T
+    moved = DateMap(m1.date, m1.t, T1, DatePlants(c1, m1.plants.radius_m, m1.plants.height_m),
+                    DateGnss(m1.gnss.t, g1, m1.gnss.sigma))
+    config = SeasonConfig()
+    assert config.registration.max_yaw_rad < 0.15
+    first = merge_season(season.maps[:1], config)
+    alone = merge_season([moved], config, previous=first.state)
+    assert not alone.registrations[0][2].ok
+    T_0_1 = B0 @ inv(B1)  # date 1's own frame -> date 0's, the truth
+    off = T_0_1.copy()
+    off[:3, 3] += [0.03, -0.02, 0.0]
+    visual = visual_constraint(_poses(np.zeros((8, 3)) + np.arange(8)[:, None] * [1.0, 0.3, 0.0]),
+                               T_0_1 @ _poses(np.zeros((8, 3)) + np.arange(8)[:, None] * [1.0, 0.3, 0.0]),
+                               np.eye(4), "2018-05-04", "2018-05-15", config.visual)[0]
+    assert visual is not None
+    visual = type(visual)(visual.date_a, visual.date_b, off, visual.covariance, visual.centre_b, visual.source)
+    guided = merge_season([moved], config, previous=first.state, constraints=[visual])
+    reg = guided.registrations[0][2]
+    assert reg.ok, reg.reason
+    # centre noise 0.5 cm per axis and date: 1.0 cm RMS between two dates; the 3 cm off guess does not remain
+    assert guided.report["plant_centre_consistency_rms_m"] < 0.015
+    assert alone.report["plant_centre_consistency_rms_m"] > 0.3 or not np.isfinite(alone.report["plant_centre_consistency_rms_m"])
