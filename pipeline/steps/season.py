@@ -70,6 +70,25 @@ def _camera_keyframes(sfm: StageResult) -> tuple[list[str], F64, F64]:
     return [r["image"] for r in rows], t, T
 
 
+def _plant_centres(plants: StageResult, rows: list[dict[str, str]]) -> F64:
+    """The date's plant centres (N, 3) in its own frame: x, y and the ground height there (plants.geojson's
+    z_ground), or (N, 2) when that file has no heights.
+
+    The height matters horizontally: a date's own frame sits metres above or below the field (its GNSS height
+    bias) and the merge's correction of it tilts by up to 0.6 deg, so a centre taken at z = 0 moves sideways by
+    height x tilt: 1-2.6 cm between two full demo dates, all of it the same way."""
+    xy = np.array([[float(r["x"]), float(r["y"])] for r in rows]).reshape(-1, 2)
+    path = plants.path / "plants.geojson"
+    if not path.exists():
+        return xy
+    props = [f["properties"] for f in json.loads(path.read_text()).get("features", [])]
+    z = [pr.get("z_ground") for pr in props]
+    same = len(props) == len(rows) and all(pr.get("plant_id") == r["plant_id"] for pr, r in zip(props, rows))
+    if not same or any(v is None for v in z):
+        return xy
+    return np.column_stack([xy, np.asarray(z, dtype=np.float64)])
+
+
 def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResult | None, config: FarmmapConfig):
     """The date's DateMap (own frame): base_link keyframe poses, GNSS fixes, plants (none without the lidar map)."""
     from stages.season import DateGnss, DateMap, DatePlants
@@ -89,8 +108,8 @@ def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResu
         gnss = DateGnss(fixes.t, xyz, fixes.sigma)
     if plants is not None and (plants.path / "plants.csv").exists():
         rows = read_csv(plants.path / "plants.csv")
-        p = DatePlants(np.array([[float(r["x"]), float(r["y"])] for r in rows]).reshape(-1, 2),
-                       np.array([float(r["radius_m"]) for r in rows]), np.array([float(r["height_m"]) for r in rows]))
+        p = DatePlants(_plant_centres(plants, rows), np.array([float(r["radius_m"]) for r in rows]),
+                       np.array([float(r["height_m"]) for r in rows]))
     else:
         p = DatePlants(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
     return DateMap(date, t[keep], T_base[keep], p, gnss)
