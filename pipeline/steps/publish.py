@@ -349,7 +349,9 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         metrics = {"dates": {**earlier, ref.date: date_metrics}, "merge": merge,
                    "timings_s": {**timings, "merge": report.get("elapsed_s")}, "edge_tiles": edge_tiles}
         (staging / "metrics.json").write_text(json.dumps(metrics, indent=2, default=float))
-        errors = {d: [e if e is not None else float("nan") for e in m.get("camera", {}).get("query_errors_cm", [])]
+        merged_errors = {d: v["query_errors_cm"] for d, v in merge.get("localisation", {}).items()}
+        errors = {d: [e if e is not None else float("nan")  # in the merged version where judged, else the date's own
+                      for e in merged_errors.get(d, m.get("camera", {}).get("query_errors_cm", []))]
                   for d, m in metrics["dates"].items()}
         dates = sorted(metrics["dates"])
         write_report_html(staging, f"farmmap {ref.field}: season map {dates[0]} .. {dates[-1]}", errors)
