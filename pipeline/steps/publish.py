@@ -301,19 +301,20 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
     if latest is not None and any(v.name == latest and v.inputs_sha256 == inputs_sha256 for v in store.versions(ref.field)):
         event("publish_skipped", date=ref.date, version=latest, reason=f"nothing changed since {latest}")
         return latest  # nothing changed since LATEST was published (the store checks again under its lock)
-    merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants)
+    from pipeline.steps.lidar import load_gpc
+
+    cloud = load_gpc(gpc) if gpc is not None else None  # the merge takes its posts, the version its points
+    merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants, cloud)
     with tempfile.TemporaryDirectory(prefix="farmmap-publish-") as tmp:
         staging = Path(tmp)
         _copy(ingest, ["rig.json"], staging)
         _stage_merged(staging, merged, ref, field, frame, config, keyframes, sfm, grid)
-        if gpc is not None:  # this date's G-PC, moved into the common frame
+        if cloud is not None:  # this date's G-PC, moved into the common frame
             from dataclasses import replace
 
-            from pipeline.steps.lidar import load_gpc
             from stages.gpc.io import write_laz, write_ply
 
             C = merged.corrections[ref.date]
-            cloud = load_gpc(gpc)
             cloud = replace(cloud, points=cloud.points @ C[:3, :3].T + C[:3, 3], normals=cloud.normals @ C[:3, :3].T)
             write_ply(cloud, staging / "gpc.ply")
             write_laz(cloud, staging / "gpc.laz", frame)
@@ -335,7 +336,10 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         earlier.pop(ref.date, None)
         timings = {r.stage: r.report().get("seconds") for r in (sfm, grid, gpc, plants) if r is not None}
         report = merged.report
-        merge = {"parent": report["parent"], "visual": report["visual"], "n_plants": report.get("n_plants"),
+        merge = {"parent": report["parent"], "visual": report["visual"], "registrations": [
+                     {k: (v if not isinstance(v, float) or np.isfinite(v) else None) for k, v in r.items()}
+                     for r in report.get("registrations", [])],
+                 "posts": report.get("posts"), "n_plants": report.get("n_plants"),
                  "n_cross_outliers": report.get("n_cross_outliers"),
                  "corrections": {d: v["correction"] for d, v in report["dates"].items()},
                  "placed_by": {d: v["placed_by"] for d, v in report["dates"].items()}}

@@ -89,9 +89,11 @@ def _plant_centres(plants: StageResult, rows: list[dict[str, str]]) -> F64:
     return np.column_stack([xy, np.asarray(z, dtype=np.float64)])
 
 
-def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResult | None, config: FarmmapConfig):
-    """The date's DateMap (own frame): base_link keyframe poses, GNSS fixes, plants (none without the lidar map)."""
-    from stages.season import DateGnss, DateMap, DatePlants
+def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResult | None, config: FarmmapConfig,
+             gpc: Any = None):
+    """The date's DateMap (own frame): base_link keyframe poses, GNSS fixes, plants (none without the lidar map)
+    and the posts of its G-PC (none without one, or with season.structure.enabled off)."""
+    from stages.season import DateGnss, DateMap, DatePlants, post_centres
 
     _, t, T_cam = _camera_keyframes(sfm)
     rig = json.loads((ingest.path / "rig.json").read_text())
@@ -112,7 +114,10 @@ def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResu
                        np.array([float(r["height_m"]) for r in rows]))
     else:
         p = DatePlants(np.zeros((0, 2)), np.zeros(0), np.zeros(0))
-    return DateMap(date, t[keep], T_base[keep], p, gnss)
+    structure = None
+    if gpc is not None and config.season.structure.enabled:
+        structure = post_centres(gpc.points[~gpc.is_ground], gpc.ground_height_at, config.season.structure)
+    return DateMap(date, t[keep], T_base[keep], p, gnss, structure)
 
 
 def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, keyframes: StageResult,
@@ -146,8 +151,9 @@ def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, key
 
 
 def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, ingest: StageResult,
-               keyframes: StageResult, sfm: StageResult, plants: StageResult | None) -> Merged:
-    """Merge the date into the season of the version it extends (a new season when there is none)."""
+               keyframes: StageResult, sfm: StageResult, plants: StageResult | None, gpc: Any = None) -> Merged:
+    """Merge the date into the season of the version it extends (a new season when there is none); gpc: the
+    date's loaded G-PC (stages.gpc.Gpc), whose posts anchor the registration, or None."""
     from stages.season import SeasonState, merge_season
 
     parent = base_version(store, field, date)
@@ -161,9 +167,10 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
         ref_date = state.dates[-1]
         c, visual = _visual(parent, ref_date, previous_corr[ref_date], date, keyframes, sfm, config)
         constraints = [c] if c is not None else []
-    result = merge_season([date_map(date, ingest, sfm, plants, config)], config.season, previous=state,
-                          constraints=constraints)
-    report = {"parent": parent.name if parent else None, "visual": visual, **result.report}
+    dm = date_map(date, ingest, sfm, plants, config, gpc)
+    result = merge_season([dm], config.season, previous=state, constraints=constraints)
+    report = {"parent": parent.name if parent else None, "visual": visual,
+              "posts": 0 if dm.structure is None else len(dm.structure), **result.report}
     return Merged(result, parent, dict(result.corrections), previous_corr, report)
 
 

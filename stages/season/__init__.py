@@ -4,15 +4,18 @@ Modules: config (SeasonConfig), types (DateMap inputs, Registration,
 CrossDateConstraint, SeasonError), register (plant-centre registration by a
 yaw x translation vote and robust ICP), posegraph (keyframes, the gtsam graph,
 LM, g2o), plants (ids across dates, growth, flags), state (what the next merge
-starts from), visual (cross-date constraints from relocalised keyframes), merge
+starts from), visual (cross-date constraints from relocalised keyframes), structure
+(posts of a G-PC), merge
 (merge_season, the stage).
 """
 
-from stages.season.config import PoseGraphConfig, RegistrationConfig, SeasonConfig, TrackConfig, VisualConfig
+from stages.season.config import (PoseGraphConfig, RegistrationConfig, SeasonConfig, StructureConfig, TrackConfig,
+                                  VisualConfig)
 from stages.season.merge import SeasonResult, merge_season, write_posegraph
 from stages.season.plants import DatePlantFlags, PlantTrack, SeasonPlant, TrackBook
 from stages.season.register import register_centres
 from stages.season.state import SeasonState
+from stages.season.structure import post_centres
 from stages.season.types import CrossDateConstraint, DateGnss, DateMap, DatePlants, Registration, SeasonError
 from stages.season.visual import visual_constraint
 
@@ -31,10 +34,12 @@ __all__ = [
     "SeasonPlant",
     "SeasonResult",
     "SeasonState",
+    "StructureConfig",
     "TrackBook",
     "TrackConfig",
     "VisualConfig",
     "merge_season",
+    "post_centres",
     "register_centres",
     "visual_constraint",
     "write_posegraph",

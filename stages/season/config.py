@@ -54,9 +54,12 @@ class RegistrationConfig(BaseModel):
         0.01, gt=0, description="Cauchy width of the ICP weights on pair distances (robust refinement).",
     )
     structure_weight: float = Field(
-        5.0, ge=0,
-        description="Weight of a static structure point (post, shed corner) against one plant centre in the vote, "
-                    "the score and the fit: structure is rarer and never grows.",
+        1.0, ge=0,
+        description="Weight of a static structure point (a post) against one plant centre in the vote, the score and "
+                    "the fit. Posts' centres agree between two full demo dates to 1-3 cm, as plant centres do: at 5 the "
+                    "six posts outweighed the 51 plant pairs (consistency 2.24 -> 2.36 cm), at 1 it is 2.22 cm. "
+                    "A periodic row is still decided by posts: the ambiguity test counts structure pairs "
+                    "(min_structure_margin), whatever their weight.",
     )
     min_points: int = Field(6, ge=3, description="Either date with fewer plant centres than this is refused.")
     min_inliers: int = Field(8, ge=3, description="Refused when the best alignment has fewer inliers.")
@@ -194,6 +197,23 @@ class VisualConfig(BaseModel):
     )
 
 
+class StructureConfig(BaseModel):
+    """Static structure of a date's G-PC for the cross-date registration (season/structure.py): thin upright things."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(True, description="Give the registration the posts found in each date's G-PC.")
+    min_height_m: float = Field(
+        0.7, gt=0, description="Points at least this high above the ground model (above the tallest crops).",
+    )
+    max_height_m: float = Field(2.0, gt=0, description="... and at most this high.")
+    eps_m: float = Field(0.15, gt=0, description="DBSCAN neighbourhood of those points, horizontally.")
+    min_points: int = Field(10, ge=3, description="DBSCAN core size; smaller clusters are noise.")
+    max_radius_m: float = Field(
+        0.3, gt=0, description="A cluster whose minimum enclosing circle is wider is a wall or a tree, not a post.",
+    )
+
+
 class SeasonConfig(BaseModel):
     """The seasonal merge: cross-date registration, the gtsam season graph and plant tracks."""
 
@@ -208,3 +228,4 @@ class SeasonConfig(BaseModel):
     graph: PoseGraphConfig = Field(default_factory=PoseGraphConfig, description="The season pose graph.")
     tracks: TrackConfig = Field(default_factory=TrackConfig, description="Plant ids across dates.")
     visual: VisualConfig = Field(default_factory=VisualConfig, description="Cross-date constraints from relocalisation.")
+    structure: StructureConfig = Field(default_factory=StructureConfig, description="Posts of the G-PC as anchors.")
