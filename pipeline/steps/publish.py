@@ -215,13 +215,14 @@ def _stage_merged(staging: Path, merged: Any, ref: SurveyRef, field: Any, frame:
     from pipeline.localize import reloc_indices
     from stages.reloc import load_index, moved_index, run_reloc_index, save_index
     from stages.season import write_posegraph
+    from stages.season.geometry import split_similarity
     from stages.sfm import keyframe_rows, write_model
     from stages.sfm.io import KEYFRAMES_CSV_HEADER
     from stages.sfm.sim3 import Similarity
 
     C = merged.corrections[ref.date]
     rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))
-    rec.transform(Similarity(1.0, C[:3, :3], C[:3, 3]).to_pycolmap())
+    rec.transform(Similarity(*split_similarity(C)).to_pycolmap())  # C: the date's scale, then its correction
     write_model(rec, staging / "sfm")
     index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
     save_index(index.index, staging / "reloc")
@@ -314,8 +315,11 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
 
             from stages.gpc.io import write_laz, write_ply
 
-            C = merged.corrections[ref.date]
-            cloud = replace(cloud, points=cloud.points @ C[:3, :3].T + C[:3, 3], normals=cloud.normals @ C[:3, :3].T)
+            from stages.season.geometry import split_similarity
+
+            C = merged.result.lidar_corrections[ref.date]  # the lidar map's own frame (stages.season.merge)
+            R = split_similarity(C)[1]
+            cloud = replace(cloud, points=cloud.points @ C[:3, :3].T + C[:3, 3], normals=cloud.normals @ R.T)
             write_ply(cloud, staging / "gpc.ply")
             write_laz(cloud, staging / "gpc.laz", frame)
         elif merged.parent is not None:  # no lidar map this date: the season's G-PC so far stays in the version
@@ -339,7 +343,7 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         merge = {"parent": report["parent"], "visual": report["visual"], "registrations": [
                      {k: (v if not isinstance(v, float) or np.isfinite(v) else None) for k, v in r.items()}
                      for r in report.get("registrations", [])],
-                 "posts": report.get("posts"), "n_plants": report.get("n_plants"),
+                 "posts": report.get("posts"), "scales": report.get("scales"), "n_plants": report.get("n_plants"),
                  "n_cross_outliers": report.get("n_cross_outliers"),
                  "corrections": {d: v["correction"] for d, v in report["dates"].items()},
                  "placed_by": {d: v["placed_by"] for d, v in report["dates"].items()}}

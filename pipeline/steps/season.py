@@ -40,7 +40,7 @@ class Merged:
 
     result: Any  # stages.season.SeasonResult
     parent: MapVersion | None
-    corrections: dict[str, F64]  # date -> T_common_own
+    corrections: dict[str, F64]  # date -> T_common_own, a similarity (the date's scale, then a rigid correction)
     previous_corrections: dict[str, F64]  # the parent's, for re-moving the parent's products
     report: dict[str, Any]
 
@@ -155,26 +155,41 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
     """Merge the date into the season of the version it extends (a new season when there is none); gpc: the
     date's loaded G-PC (stages.gpc.Gpc), whose posts anchor the registration, or None."""
     from stages.season import SeasonState, merge_season
+    from stages.season.types import scaled_date_map
 
     parent = base_version(store, field, date)
     if parent is not None and SEASON_JSON not in parent.files:
         parent = None  # a version from before the seasonal merge: the season starts again with this date
     state, previous_corr, constraints, visual = None, {}, [], {"ok": False, "reason": "first date of the season"}
+    scales: dict[str, float] = {}
     if parent is not None:
         season = parent.read_json(SEASON_JSON)
         state = SeasonState.from_dict(season["state"])
         previous_corr = {d: np.asarray(T, float) for d, T in season["corrections"].items()}
+        scales = {d: float(v) for d, v in season.get("scales", {}).items()}
         ref_date = state.dates[-1]
-        c, visual = _visual(parent, ref_date, previous_corr[ref_date], date, keyframes, sfm, config)
+        T_parent_ref = previous_corr[ref_date] @ _scaling(1.0 / scales.get(ref_date, 1.0))  # from its scaled frame
+        c, visual = _visual(parent, ref_date, T_parent_ref, date, keyframes, sfm, config)
         constraints = [c] if c is not None else []
-    dm = date_map(date, ingest, sfm, plants, config, gpc)
+    # the date's own frame at the season's scale: the visual fit's, when it tied the date to the season
+    scales[date] = float(visual["scale"]) if constraints else 1.0
+    dm = scaled_date_map(date_map(date, ingest, sfm, plants, config, gpc), scales[date])
     result = merge_season([dm], config.season, previous=state, constraints=constraints)
-    report = {"parent": parent.name if parent else None, "visual": visual,
+    report = {"parent": parent.name if parent else None, "visual": visual, "scales": dict(scales),
               "posts": 0 if dm.structure is None else len(dm.structure), **result.report}
-    return Merged(result, parent, dict(result.corrections), previous_corr, report)
+    corrections = {d: np.asarray(C, float) @ _scaling(scales.get(d, 1.0)) for d, C in result.corrections.items()}
+    return Merged(result, parent, corrections, previous_corr, report)
+
+
+def _scaling(s: float) -> F64:
+    """diag(s, s, s, 1): a date's own frame scaled about its origin."""
+    return np.diag([s, s, s, 1.0])
 
 
 def season_json(merged: Merged) -> dict[str, Any]:
-    """season.json of the version: the state the next merge starts from, and each date's correction."""
+    """season.json of the version: the state the next merge starts from (its dates in their scaled own frames),
+    each date's correction (own frame -> common: a similarity, the date's scale times the merge's rigid
+    correction) and each date's scale."""
     return {"state": merged.result.state.to_dict(),
-            "corrections": {d: np.asarray(T).tolist() for d, T in merged.corrections.items()}}
+            "corrections": {d: np.asarray(T).tolist() for d, T in merged.corrections.items()},
+            "scales": merged.report.get("scales", {})}

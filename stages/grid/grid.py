@@ -104,14 +104,28 @@ def cell_centre(grid: OccupancyGrid, row: int, col: int) -> NDArray[np.float64]:
 
 
 def moved_grid(grid: OccupancyGrid, T: NDArray[np.float64]) -> OccupancyGrid:
-    """The same cells carried by a rigid transform T (4, 4) of the map (e.g. a seasonal-merge correction): the
-    origin and axes turn by T's heading and move by its horizontal translation; the cells do not change. T's small
-    roll and pitch (a correction between two levelled maps) are left out, as the grid lies on the ground plane."""
+    """The grid carried by a transform T (4, 4) of the map (e.g. a seasonal-merge correction): the origin and axes
+    turn by T's heading and move by its horizontal translation. T's small roll and pitch (a correction between two
+    levelled maps) are left out, as the grid lies on the ground plane. A rigid T keeps the cells; a similarity
+    (T[:3, :3] = s R, a date's camera map at the season's scale) keeps the cell size and resamples the cells: each
+    new cell takes the old cell under its centre (nearest), so the grid covers s times the old extent."""
     T = np.asarray(T, dtype=np.float64)
+    scale = float(np.cbrt(np.linalg.det(T[:3, :3])))
     yaw = float(np.arctan2(T[1, 0], T[0, 0]))
     R = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
-    return OccupancyGrid(grid.cell_size_m, grid.rows, grid.cols, R @ grid.origin_xy + T[:2, 3], R @ grid.col_axis,
-                         R @ grid.row_axis, grid.accessible.copy(), T[:3, :3] @ grid.up)
+    origin = scale * (R @ grid.origin_xy) + T[:2, 3]
+    up = T[:3, :3] @ grid.up / scale
+    if abs(scale - 1.0) < 1e-9:
+        return OccupancyGrid(grid.cell_size_m, grid.rows, grid.cols, origin, R @ grid.col_axis, R @ grid.row_axis,
+                             grid.accessible.copy(), up)
+    rows, cols = int(np.ceil(grid.rows * scale)), int(np.ceil(grid.cols * scale))
+    r_old = np.floor((np.arange(rows) + 0.5) / scale).astype(np.int64)
+    c_old = np.floor((np.arange(cols) + 0.5) / scale).astype(np.int64)
+    inside = (r_old[:, None] < grid.rows) & (c_old[None, :] < grid.cols)
+    acc = np.zeros((rows, cols), dtype=np.bool_)
+    acc[inside] = grid.accessible[np.minimum(r_old, grid.rows - 1)[:, None].repeat(cols, 1)[inside],
+                                  np.minimum(c_old, grid.cols - 1)[None, :].repeat(rows, 0)[inside]]
+    return OccupancyGrid(grid.cell_size_m, rows, cols, origin, R @ grid.col_axis, R @ grid.row_axis, acc, up)
 
 
 def joined_segments(

@@ -85,3 +85,11 @@ def spread_rms(T1: F64, T2: F64, p: F64) -> float:
     """RMS distance (m) between points p (N, 3) moved by T1 and by T2: how different two alignments are there."""
     d = apply(T1, p) - apply(T2, p)
     return float(np.sqrt(np.mean(np.sum(d[:, :2] ** 2, axis=1))))
+
+
+def split_similarity(T: F64) -> tuple[float, F64, F64]:
+    """(s, R (3, 3), t (3,)) of a similarity T (4, 4) = [s R | t] (s = 1 for a rigid T)."""
+    T = np.asarray(T, dtype=np.float64)
+    s = float(np.cbrt(np.linalg.det(T[:3, :3])))
+    return s, T[:3, :3] / s, T[:3, 3].copy()
+

@@ -44,6 +44,7 @@ class SeasonResult:
     report: dict[str, Any]
     graph: SeasonGraph
     values: gtsam.Values
+    lidar_corrections: dict[str, F64]  # date -> (4, 4) its lidar map's frame (plants, G-PC) -> the common frame
 
 
 def _check_dates(previous: SeasonState, new: Sequence[DateMap]) -> None:
@@ -67,7 +68,10 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
     dates = [k.date for k in kfs]
     cons = list(prev.constraints)
     regs: list[tuple[str, str, Registration]] = []
-    guess = _guessed_corrections(prev, new_dates, constraints)
+    guess = _guessed_corrections(prev, new_dates, constraints)  # of the lidar maps' frames
+    # a date whose camera map was taken at the season's scale (DateMap.scale != 1) has two frames, the camera map's
+    # and the lidar map's: its plant registrations then place its lidar map only (_lidar_corrections)
+    rescaled = {dm.date for dm in new_dates if dm.scale != 1.0}
     for n, dm in enumerate(new_dates):
         slot = len(prev.dates) + n
         earlier = list(range(slot - 1, -1, -1))[: config.register_against]
@@ -76,7 +80,7 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
             r = register_centres(plants[a].centres, dm.plants.centres, config.registration, initial=initial,
                                  ref_structure=structure[a], new_structure=dm.structure)
             regs.append((dates[a], dm.date, r))
-            if r.ok:
+            if r.ok and dm.date not in rescaled:
                 cons.append(r.constraint(dates[a], dm.date))
     cons += list(constraints)
     sg = build_graph(kfs, cons, config.graph)
@@ -85,7 +89,8 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
     poses = poses_of(values, kfs)
     fits = {k.date: rigid_correction(k.T_own, poses[k.date]) for k in kfs}
     corr = {d: f[0] for d, f in fits.items()}
-    corrected = {d: apply(corr[d], as_points(p.centres, "plant centres")) for d, p in zip(dates, plants)}
+    lidar = _lidar_corrections(prev, new_dates, corr, regs)
+    corrected = {d: apply(lidar[d], as_points(p.centres, "plant centres")) for d, p in zip(dates, plants)}
     radius = {d: p.radius_m for d, p in zip(dates, plants)}
     height = {d: p.height_m for d, p in zip(dates, plants)}
     book: TrackBook = prev.book
@@ -93,33 +98,70 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
         book = assign_date(book, dm.date, corrected, radius, config.tracks)
     flags = {d: date_flags(book, d, len(p)) for d, p in zip(dates, plants)}
     state = SeasonState(tuple(kfs), tuple(plants), tuple(structure), tuple(cons),
-                        tuple(poses[d] for d in dates), book)
+                        tuple(poses[d] for d in dates), book, tuple(lidar[d] for d in dates))
     report = _report(kfs, cons, regs, lm, poses, fits, flags, config)
     report["plant_centre_consistency_rms_m"] = centre_consistency_rms(book, corrected)
     report["n_plants"] = len(book.tracks)
     report["elapsed_s"] = round(time.perf_counter() - t0, 3)
     return SeasonResult(state, corr, {k.date: k.t for k in kfs}, poses, tuple(regs),
-                        season_plants(book, corrected, radius, height, dates[-1]), flags, report, sg, values)
+                        season_plants(book, corrected, radius, height, dates[-1]), flags, report, sg, values, lidar)
 
 
 def _guessed_corrections(prev: SeasonState, new_dates: Sequence[DateMap],
                          constraints: Sequence[CrossDateConstraint]) -> dict[str, F64]:
-    """Own frame -> common frame of each date as far as it is known before registering plants: the earlier dates'
-    from their optimised poses, a new date's from a given constraint (e.g. visual) to a date already guessed.
+    """Lidar map frame -> common frame of each date as far as it is known before registering plants: the earlier
+    dates' from the previous merge, a new date's camera correction through a given constraint (e.g. visual) to a
+    date already placed.
 
     The plant registration searches max_offset_m and max_yaw_rad around the guess it is given; without one, around
     identity, i.e. both dates' georegistrations. Two demo dates' own frames differ by 9.5 deg of yaw (their GNSS
-    headings), beyond any plausible yaw search, where the visual constraint puts them within centimetres."""
-    guess = {kf.date: rigid_correction(kf.T_own, T)[0] for kf, T in zip(prev.keyframes, prev.poses)}
+    headings), beyond any plausible yaw search, where the visual constraint puts them within centimetres. The
+    guess is the camera correction of the date's frame before its rescaling (DateMap.scale): the lidar maps of two
+    demo dates agree in scale where their camera maps do not (below)."""
+    camera = {kf.date: rigid_correction(kf.T_own, T)[0] for kf, T in zip(prev.keyframes, prev.poses)}
+    guess = {d: (L if L is not None else camera[d]) for d, L in zip(prev.dates, prev.lidar_corrections_or_none())}
     for dm in new_dates:
         for c in constraints:
-            if c.date_b == dm.date and c.date_a in guess:
-                guess[dm.date] = guess[c.date_a] @ c.T_a_b
-                break
-            if c.date_a == dm.date and c.date_b in guess:
-                guess[dm.date] = guess[c.date_b] @ inv(c.T_a_b)
-                break
+            if c.date_b == dm.date and c.date_a in camera:
+                camera[dm.date] = camera[c.date_a] @ c.T_a_b
+            elif c.date_a == dm.date and c.date_b in camera:
+                camera[dm.date] = camera[c.date_b] @ inv(c.T_a_b)
+            else:
+                continue
+            guess[dm.date] = camera[dm.date]
+            break
     return guess
+
+
+def _lidar_corrections(prev: SeasonState, new_dates: Sequence[DateMap], corr: dict[str, F64],
+                       regs: Sequence[tuple[str, str, Registration]]) -> dict[str, F64]:
+    """Each date's lidar map frame -> common frame. An earlier date's moves with its camera correction's change.
+    A new date with one frame (DateMap.scale 1) takes its camera correction; a rescaled one its best accepted plant
+    registration (most inliers) to an earlier date, and without one its camera correction.
+
+    Why apart from the camera map's: on the full demo dates the camera maps differ in scale by up to 1.2 % (the
+    visual fit; each takes its scale from its own GNSS), while their lidar maps agree: 2018-06-02's plants register
+    to the two earlier dates' with 47 and 43 inliers as they are, with 14 and 12 when scaled like its camera map.
+    So the camera map is rescaled to the season (pipeline.steps.season) and the lidar map is not, and the two are
+    placed each by its own ties. Put in the graph as rigid constraints, the plants pulled the rescaled camera maps
+    apart (trajectory RMSE 4.0, 3.2 and 6.6 cm on three dates, against 1.8, 1.4 and 1.1 cm without them); placed by
+    the camera correction, the plants of 2018-06-02 missed the earlier dates' (consistency 3.8 cm against 2.3)."""
+    out: dict[str, F64] = {}
+    for kf, T, L in zip(prev.keyframes, prev.poses, prev.lidar_corrections_or_none()):
+        before = rigid_correction(kf.T_own, T)[0]
+        out[kf.date] = corr[kf.date] @ inv(before) @ (L if L is not None else before)
+    for dm in new_dates:
+        if dm.scale == 1.0:  # one frame: the graph (which holds the plant constraints) places both maps
+            out[dm.date] = corr[dm.date]
+            continue
+        best = max((r for a, b, r in regs if b == dm.date and r.ok and a in out), key=lambda r: r.n_inliers,
+                   default=None)
+        ref = next((a for a, b, r in regs if r is best), None)
+        if best is not None and ref is not None and best.T_ref_new is not None:
+            out[dm.date] = out[ref] @ best.T_ref_new
+        else:
+            out[dm.date] = corr[dm.date]
+    return out
 
 
 def _report(kfs: list, cons: list[CrossDateConstraint], regs: list, lm: dict[str, Any], poses: dict[str, F64],

@@ -32,6 +32,11 @@ class SeasonState:
     constraints: tuple[CrossDateConstraint, ...] = ()
     poses: tuple[F64, ...] = ()  # optimised keyframe poses (K, 4, 4) per date, common frame
     book: TrackBook = TrackBook()
+    lidar_corrections: tuple[F64 | None, ...] = ()  # per date: its lidar map's frame -> common (None: the camera's)
+
+    def lidar_corrections_or_none(self) -> tuple[F64 | None, ...]:
+        """One entry per date (None where a state from before lidar corrections were kept has none)."""
+        return tuple(self.lidar_corrections) + (None,) * (len(self.keyframes) - len(self.lidar_corrections))
 
     @property
     def dates(self) -> tuple[str, ...]:
@@ -46,8 +51,9 @@ class SeasonState:
                 {"date": k.date, "t": L(k.t), "T_own": L(k.T_own), "gnss_xyz": L(k.gnss_xyz),
                  "gnss_sigma": L(k.gnss_sigma), "poses": L(p), "centres": L(pl.centres),
                  "radius_m": L(pl.radius_m), "height_m": L(pl.height_m),
-                 "structure": None if s is None else L(s)}
-                for k, pl, s, p in zip(self.keyframes, self.plants, self.structure, self.poses)
+                 "structure": None if s is None else L(s), "lidar_correction": None if lc is None else L(lc)}
+                for k, pl, s, p, lc in zip(self.keyframes, self.plants, self.structure, self.poses,
+                                           self.lidar_corrections_or_none())
             ],
             "constraints": [
                 {"date_a": c.date_a, "date_b": c.date_b, "T_a_b": L(c.T_a_b), "covariance": L(c.covariance),
@@ -74,6 +80,8 @@ class SeasonState:
             plants = tuple(DatePlants(P(x["centres"]), A(x["radius_m"]), A(x["height_m"])) for x in dates)
             structure = tuple(None if x["structure"] is None else A(x["structure"]) for x in dates)
             poses = tuple(A(x["poses"]).reshape(-1, 4, 4) for x in dates)
+            lidar = tuple(None if x.get("lidar_correction") is None else A(x["lidar_correction"]).reshape(4, 4)
+                          for x in dates)
             cons = tuple(CrossDateConstraint(c["date_a"], c["date_b"], A(c["T_a_b"]), A(c["covariance"]),
                                              A(c["centre_b"]), c["source"]) for c in d["constraints"])
             tracks = tuple(PlantTrack(t["plant_id"], tuple((s[0], int(s[1])) for s in t["seen"]), t["retired"])
@@ -84,4 +92,4 @@ class SeasonState:
         for k, p in zip(kfs, poses):
             if p.shape != k.T_own.shape:
                 raise SeasonError(f"season state: date {k.date}: {len(p)} poses for {len(k.T_own)} keyframes")
-        return cls(kfs, plants, structure, cons, poses, book)
+        return cls(kfs, plants, structure, cons, poses, book, lidar)

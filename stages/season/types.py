@@ -89,6 +89,7 @@ class DateMap:
     plants: DatePlants
     gnss: DateGnss | None = None
     structure: F64 | None = None  # (S, 2|3) static structure points (posts, shed corners), or None
+    scale: float = 1.0  # the factor the camera map's frame (T_world_base) was scaled by (scaled_date_map)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=np.float64)
@@ -143,3 +144,15 @@ class Registration:
         if not self.ok or self.T_ref_new is None or self.covariance is None or self.centre_new is None:
             raise SeasonError(f"season: registration {date_new} -> {date_ref} was refused ({self.reason})")
         return CrossDateConstraint(date_ref, date_new, self.T_ref_new, self.covariance, self.centre_new, source)
+
+
+def scaled_date_map(dm: DateMap, scale: float) -> DateMap:
+    """The date with its camera map's frame (trajectory positions) scaled by `scale` about the origin, to the
+    season's scale. The lidar map (plant centres, structure) keeps its frame: on the demo dates the lidar maps agree
+    in scale where the camera maps, each scaled by its own GNSS, do not (stages.season.merge._lidar_corrections),
+    and the merge places it by its own registrations. GNSS fixes measure the world, not the map: kept."""
+    if scale == 1.0:
+        return dm
+    T = np.array(dm.T_world_base, dtype=np.float64, copy=True)
+    T[:, :3, 3] *= scale
+    return DateMap(dm.date, dm.t, T, dm.plants, dm.gnss, dm.structure, scale * dm.scale)

@@ -6,8 +6,10 @@ look alike from one date to the next, so the new date's keyframes relocalise
 in the previous version's camera map (stages.reloc). Each relocalised keyframe
 pairs its camera pose in the new date's own frame with its pose in the previous
 map. A robust similarity over the camera centres (RANSAC, stages.sfm.sim3) picks
-the pairs that agree and must find a scale of one (both maps are metric); the
-rigid fit on those inliers is the constraint. That fit uses each keyframe's
+the pairs that agree and must find a scale within max_scale_error of one (both
+maps are metric, each by its own GNSS); the new date is taken at the previous
+map's scale (the merge scales its own frame by the fitted scale) and the rigid
+fit on the inliers is the constraint. That fit uses each keyframe's
 orientation as well as its centre (each pose stands for its centre and the tips
 of its three axes, AXIS_M long): a survey along one row has collinear camera
 centres, which leave the rotation about the row free, and a roll of 7.5 deg
@@ -36,12 +38,25 @@ def _with_axes(T: F64) -> F64:
     return np.concatenate([T[:, None, :3, 3], T[:, None, :3, 3] + AXIS_M * np.swapaxes(T[:, :3, :3], 1, 2)], axis=1)
 
 
+def scaled_poses(T: F64, scale: float) -> F64:
+    """Poses (N, 4, 4) with their positions scaled by `scale` about the frame's origin (orientations kept)."""
+    out = np.array(T, dtype=np.float64, copy=True)
+    out[:, :3, 3] *= scale
+    return out
+
+
 def visual_constraint(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref: str, date_new: str,
                       config: VisualConfig) -> tuple[CrossDateConstraint | None, dict[str, object]]:
     """The constraint date_ref <- date_new from camera poses own_T (N, 4, 4) of the new date's keyframes (its own
     frame) and previous_T (N, 4, 4), the same keyframes relocalised in the previous map, whose frame maps into
     date_ref's own frame by inv(T_previous_ref) (T_previous_ref: date_ref's own frame -> the previous map's).
-    None (with the reason in the report) when too few pairs agree or the scale is not one."""
+    None (with the reason in the report) when too few pairs agree or the scale is further from one than
+    max_scale_error. The fitted scale (report "scale") is that of the new date's own frame against the previous
+    map: the constraint is for the new frame scaled by it (scaled_poses), as the merge takes the new date.
+
+    Each date's camera map takes its metric scale from its own GNSS georegistration, about 1 % off on the demo
+    dates (alignment_scale 1.0126, 1.0112, 1.0006): 11 cm over a 20 m field between two dates, which no rigid
+    constraint can remove."""
     own_T, prev_T = np.asarray(own_T, float).reshape(-1, 4, 4), np.asarray(previous_T, float).reshape(-1, 4, 4)
     own, prev = own_T[:, :3, 3], prev_T[:, :3, 3]
     report: dict[str, object] = {"pairs": int(len(own))}
@@ -55,6 +70,8 @@ def visual_constraint(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref
     report.update(inliers=int(inl.sum()), scale=scale)
     if abs(scale - 1.0) > config.max_scale_error:
         return None, {**report, "ok": False, "reason": f"scale {scale:.4f} between two metric maps"}
+    own_T = scaled_poses(own_T, scale)  # the new date's own frame at the previous map's scale (see merge_date)
+    own = own_T[:, :3, 3]
     src, dst = _with_axes(own_T[inl]).reshape(-1, 3), _with_axes(prev_T[inl]).reshape(-1, 3)
     T_prev_new = kabsch_3d(src, dst, np.ones(len(src)))
     res = np.linalg.norm(own[inl] @ T_prev_new[:3, :3].T + T_prev_new[:3, 3] - prev[inl], axis=1)

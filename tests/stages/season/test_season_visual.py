@@ -165,3 +165,49 @@ def test_a_visual_constraint_guides_the_plant_registration_beyond_its_yaw_search
     # centre noise 0.5 cm per axis and date: 1.0 cm RMS between two dates; the 3 cm off guess does not remain
     assert guided.report["plant_centre_consistency_rms_m"] < 0.015
     assert alone.report["plant_centre_consistency_rms_m"] > 0.3 or not np.isfinite(alone.report["plant_centre_consistency_rms_m"])
+
+
+def test_a_date_off_the_seasons_scale_is_taken_at_it():
+    """The new date's camera map is 1.2 % too large (its own GNSS georegistration), its lidar map is not: the visual
+    fit measures the scale, the camera map enters the merge scaled by it (scaled_date_map) and lands on the first
+    date's; the plants, placed by their own registration, keep their ids and agree with the first date's."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from season_sim import make_season
+
+    from stages.season.types import scaled_date_map
+
+    season = make_season(seed=12, dates=("2018-05-04", "2018-05-15"), yaw_sigma=0.0, rows=4, per_row=40)
+    m1 = season.maps[1]
+    big = 1.012
+    T1 = m1.T_world_base.copy()
+    T1[:, :3, 3] *= big  # the camera map's frame; the plants stay in the lidar map's
+    stretched = DateMap(m1.date, m1.t, T1, m1.plants, m1.gnss)
+    config = SeasonConfig()
+    first = merge_season(season.maps[:1], config)
+    rng = np.random.default_rng(5)
+    B0, B1 = season.bias
+    cams = _poses(season.truth_T[1][::10, :3, 3] + [0.0, 0.0, 1.0])  # the keyframes' true camera poses
+    own = B1 @ cams
+    own[:, :3, 3] *= big  # as the stretched camera map has them
+    prev = _moved(first.corrections["2018-05-04"] @ B0, cams, rng, sigma_m=0.005)  # relocalised in the first map
+    c, report = visual_constraint(own, prev, first.corrections["2018-05-04"], "2018-05-04", "2018-05-15", config.visual)
+    assert c is not None and abs(report["scale"] * big - 1.0) < 0.002
+    scaled = merge_season([scaled_date_map(stretched, report["scale"])], config, previous=first.state, constraints=[c])
+    assert scaled.registrations[0][2].ok
+    assert scaled.report["plant_centre_consistency_rms_m"] < 0.015  # the centres' own noise: 1.0 cm
+    twice = sum(len(t.seen) == 2 for t in scaled.state.book.tracks)
+    assert twice >= 0.9 * len(m1.plants.centres)  # the plants keep their ids
+    # the camera map in the common frame: the keyframes on the first date's (truth up to the first date's bias)
+    C0, C1 = scaled.corrections["2018-05-04"], scaled.corrections["2018-05-15"] @ np.diag([report["scale"]] * 3 + [1.0])
+    mine = (T1[:, :3, 3] @ C1[:3, :3].T + C1[:3, 3])
+    want = (B0 @ season.truth_T[1])[:, :3, 3] @ C0[:3, :3].T + C0[:3, 3]
+    assert np.sqrt(np.mean(np.sum((mine - want) ** 2, axis=1))) < 0.02
+    # without the rescaling the camera map's ends lie centimetres off
+    rigid = merge_season([stretched], config, previous=first.state, constraints=[c])
+    C0r, C1r = rigid.corrections["2018-05-04"], rigid.corrections["2018-05-15"]
+    off = (T1[:, :3, 3] @ C1r[:3, :3].T + C1r[:3, 3])
+    want_r = (B0 @ season.truth_T[1])[:, :3, 3] @ C0r[:3, :3].T + C0r[:3, 3]
+    assert np.sqrt(np.mean(np.sum((off - want_r) ** 2, axis=1))) > 0.04
