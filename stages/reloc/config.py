@@ -57,7 +57,11 @@ class RelocConfig(BaseModel):
     thumbnail_size_px: tuple[int, int] = Field(
         default=(32, 24), description="Thumbnail descriptor: (width, height) the grayscale image is reduced to."
     )
-    num_retrieved: int = Field(default=5, ge=1, description="Keyframes retrieved per query and matched (hloc's top-k).")
+    num_retrieved: int = Field(
+        default=8, ge=1, description="Keyframes retrieved per query and matched (hloc's top-k). 8, not 5: on the full "
+        "demo date 2018-06-15 the station at the survey's end (S22) ranked its own keyframes 7th, behind the survey's "
+        "start (the same rows from the same side), and was lost at 5 (17 matches); at 8 it has 101 inliers.",
+    )
     prior_radius_m: float = Field(
         default=10.0, gt=0, description="With a prior position (GNSS): only keyframes whose centre lies within this "
         "horizontal distance are retrieved, and a pose farther than this from the prior is rejected (repeating rows)."
