@@ -94,8 +94,8 @@ def answer_for(version: MapVersion, image_rgb: NDArray[np.uint8]) -> dict[str, A
         return {"ok": False, "reason": f"map version {version.name} has no relocalisation index",
                 "map_version": version.name}
     config = RelocConfig()
-    relocalizers = [(d, Relocalizer(load_index(version.local_path(rel).parent), config, None)) for d, rel in indices]
-    date, result = localize_in_order(relocalizers, image_rgb)
+    relocalizers = ((d, Relocalizer(load_index(version.local_path(rel).parent), config, None)) for d, rel in indices)
+    date, result = localize_in_order(relocalizers, image_rgb)  # an earlier date's index loads only when needed
     if not result.ok:
         return {"ok": False, "reason": result.reason, "map_version": version.name}
     grids = _grids(version)

@@ -25,7 +25,8 @@ from __future__ import annotations
 import contextlib
 import math
 import time
-from collections.abc import Sequence
+import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -225,20 +226,22 @@ def localize_image(image_rgb: NDArray[np.uint8], camera: Calibration | pycolmap.
     return Relocalizer(index, config, points).localize(image_rgb, camera, prior_xy)
 
 
-def localize_in_order(relocalizers: Sequence[tuple[str, Relocalizer]], image_rgb: NDArray[np.uint8],
+def localize_in_order(relocalizers: Iterable[tuple[str, Relocalizer]], image_rgb: NDArray[np.uint8],
                       camera: Calibration | pycolmap.Camera | None = None) -> tuple[str | None, RelocResult]:
-    """A season's query image: its features extracted once, then localize_features_in_order."""
-    if not relocalizers:
+    """A season's query image: its features extracted once, then localize_features_in_order. relocalizers may be
+    a generator: a date's index is then loaded only when the dates before it did not localise the query."""
+    it = iter(relocalizers)
+    first = next(it, None)
+    if first is None:
         raise RelocError("localize_in_order: no relocalisation index")
-    first = relocalizers[0][1]
     gray = to_gray(image_rgb)
-    cam = query_camera(camera, first.index, gray.shape[1], gray.shape[0])
-    with first._blas_limit():
-        xy, desc = extract(first.sift, gray)
-    return localize_features_in_order(relocalizers, xy, desc, cam, gray)
+    cam = query_camera(camera, first[1].index, gray.shape[1], gray.shape[0])
+    with first[1]._blas_limit():
+        xy, desc = extract(first[1].sift, gray)
+    return localize_features_in_order(itertools.chain([first], it), xy, desc, cam, gray)
 
 
-def localize_features_in_order(relocalizers: Sequence[tuple[str, Relocalizer]], xy: NDArray[np.float64],
+def localize_features_in_order(relocalizers: Iterable[tuple[str, Relocalizer]], xy: NDArray[np.float64],
                                descriptors: NDArray[np.uint8], camera: pycolmap.Camera,
                                gray: NDArray[np.uint8] | None = None) -> tuple[str | None, RelocResult]:
     """A season's query tried against each (date, Relocalizer) in the given order (newest date first): the first
@@ -248,15 +251,14 @@ def localize_features_in_order(relocalizers: Sequence[tuple[str, Relocalizer]], 
     Decision: first success, not the most inliers over all dates. A robot's query looks like the newest date
     (the version it loads was published after its last survey), so one date is matched in the common case; a
     date's checks (inliers, inlier ratio, reprojection error) already reject a wrong pose."""
-    if not relocalizers:
-        raise RelocError("localize_in_order: no relocalisation index")
     reasons, result = [], None
     for date, reloc in relocalizers:
         result = reloc.localize_features(xy, descriptors, camera, gray=gray)
         if result.ok:
             return date, result
         reasons.append(f"{date}: {result.reason}")
-    assert result is not None
+    if result is None:
+        raise RelocError("localize_in_order: no relocalisation index")
     return None, RelocResult(False, None, None, None, result.inliers, "; ".join(reasons), result.matches)
 
 

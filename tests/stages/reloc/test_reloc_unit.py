@@ -174,6 +174,12 @@ def test_a_season_query_is_answered_by_the_first_date_that_localises_it() -> Non
     assert date == "2018-05-04" and r.ok and np.linalg.norm(r.position - c) < 0.02
     date, r = localize_features_in_order(relocs, *newest.query(R, c), camera())  # the newest is tried first
     assert date == "2018-06-02" and r.ok
+
+    def lazily():  # as pipeline.localize passes them: an earlier date's index is loaded only when needed
+        yield relocs[0]
+        raise AssertionError("an index was loaded that the query did not need")
+
+    assert localize_features_in_order(lazily(), *newest.query(R, c), camera())[0] == "2018-06-02"
     rng = np.random.default_rng(0)
     junk = (rng.uniform([0, 0], [640, 480], (300, 2)), rng.integers(0, 255, (300, 128)).astype(np.uint8))
     date, r = localize_features_in_order(relocs, *junk, camera())
