@@ -68,7 +68,8 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
     dates = [k.date for k in kfs]
     cons = list(prev.constraints)
     regs: list[tuple[str, str, Registration]] = []
-    guess = _guessed_corrections(prev, new_dates, constraints)  # of the lidar maps' frames
+    before = {kf.date: rigid_correction(kf.T_own, T)[0] for kf, T in zip(prev.keyframes, prev.poses)}
+    guess = _guessed_corrections(prev, before, new_dates, constraints)  # of the lidar maps' frames
     # a date whose camera map was taken at the season's scale (DateMap.scale != 1) has two frames, the camera map's
     # and the lidar map's: its plant registrations then place its lidar map only (_lidar_corrections)
     rescaled = {dm.date for dm in new_dates if dm.scale != 1.0}
@@ -89,7 +90,7 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
     poses = poses_of(values, kfs)
     fits = {k.date: rigid_correction(k.T_own, poses[k.date]) for k in kfs}
     corr = {d: f[0] for d, f in fits.items()}
-    lidar = _lidar_corrections(prev, new_dates, corr, regs)
+    lidar = _lidar_corrections(prev, before, new_dates, corr, regs)
     corrected = {d: apply(lidar[d], as_points(p.centres, "plant centres")) for d, p in zip(dates, plants)}
     radius = {d: p.radius_m for d, p in zip(dates, plants)}
     height = {d: p.height_m for d, p in zip(dates, plants)}
@@ -107,7 +108,7 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
                         season_plants(book, corrected, radius, height, dates[-1]), flags, report, sg, values, lidar)
 
 
-def _guessed_corrections(prev: SeasonState, new_dates: Sequence[DateMap],
+def _guessed_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Sequence[DateMap],
                          constraints: Sequence[CrossDateConstraint]) -> dict[str, F64]:
     """Lidar map frame -> common frame of each date as far as it is known before registering plants: the earlier
     dates' from the previous merge, a new date's camera correction through a given constraint (e.g. visual) to a
@@ -115,10 +116,11 @@ def _guessed_corrections(prev: SeasonState, new_dates: Sequence[DateMap],
 
     The plant registration searches max_offset_m and max_yaw_rad around the guess it is given; without one, around
     identity, i.e. both dates' georegistrations. Two demo dates' own frames differ by 9.5 deg of yaw (their GNSS
-    headings), beyond any plausible yaw search, where the visual constraint puts them within centimetres. The
-    guess is the camera correction of the date's frame before its rescaling (DateMap.scale): the lidar maps of two
-    demo dates agree in scale where their camera maps do not (below)."""
-    camera = {kf.date: rigid_correction(kf.T_own, T)[0] for kf, T in zip(prev.keyframes, prev.poses)}
+    headings), beyond any plausible yaw search, where the visual constraint puts them within centimetres. A
+    rescaled date's guess is the rigid camera correction of its rescaled frame applied to its lidar map as it is,
+    unscaled: the lidar maps of the demo dates agree in scale where their camera maps do not (_lidar_corrections).
+    before: the earlier dates' camera corrections from the previous merge."""
+    camera = dict(before)
     guess = {d: (L if L is not None else camera[d]) for d, L in zip(prev.dates, prev.lidar_corrections_or_none())}
     for dm in new_dates:
         for c in constraints:
@@ -133,8 +135,8 @@ def _guessed_corrections(prev: SeasonState, new_dates: Sequence[DateMap],
     return guess
 
 
-def _lidar_corrections(prev: SeasonState, new_dates: Sequence[DateMap], corr: dict[str, F64],
-                       regs: Sequence[tuple[str, str, Registration]]) -> dict[str, F64]:
+def _lidar_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Sequence[DateMap],
+                       corr: dict[str, F64], regs: Sequence[tuple[str, str, Registration]]) -> dict[str, F64]:
     """Each date's lidar map frame -> common frame. An earlier date's moves with its camera correction's change.
     A new date with one frame (DateMap.scale 1) takes its camera correction; a rescaled one its best accepted plant
     registration (most inliers) to an earlier date, and without one its camera correction.
@@ -147,18 +149,16 @@ def _lidar_corrections(prev: SeasonState, new_dates: Sequence[DateMap], corr: di
     apart (trajectory RMSE 4.0, 3.2 and 6.6 cm on three dates, against 1.8, 1.4 and 1.1 cm without them); placed by
     the camera correction, the plants of 2018-06-02 missed the earlier dates' (consistency 3.8 cm against 2.3)."""
     out: dict[str, F64] = {}
-    for kf, T, L in zip(prev.keyframes, prev.poses, prev.lidar_corrections_or_none()):
-        before = rigid_correction(kf.T_own, T)[0]
-        out[kf.date] = corr[kf.date] @ inv(before) @ (L if L is not None else before)
+    for d, L in zip(prev.dates, prev.lidar_corrections_or_none()):
+        out[d] = corr[d] @ inv(before[d]) @ (L if L is not None else before[d])
     for dm in new_dates:
         if dm.scale == 1.0:  # one frame: the graph (which holds the plant constraints) places both maps
             out[dm.date] = corr[dm.date]
             continue
-        best = max((r for a, b, r in regs if b == dm.date and r.ok and a in out), key=lambda r: r.n_inliers,
-                   default=None)
-        ref = next((a for a, b, r in regs if r is best), None)
-        if best is not None and ref is not None and best.T_ref_new is not None:
-            out[dm.date] = out[ref] @ best.T_ref_new
+        best = max(((a, r) for a, b, r in regs if b == dm.date and r.ok and a in out and r.T_ref_new is not None),
+                   key=lambda ar: ar[1].n_inliers, default=None)
+        if best is not None:
+            out[dm.date] = out[best[0]] @ best[1].T_ref_new
         else:
             out[dm.date] = corr[dm.date]
     return out
