@@ -29,7 +29,7 @@ import time
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,6 +143,23 @@ def built_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm:
     return plants, gpc, evaluation
 
 
+def camera_to_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult) -> F64:
+    """The similarity (4, 4) that takes the date's camera map frame to its lidar map's: the scale the lidar
+    trajectory applied to its camera anchors, about their centre (stages.trajectory.scale; identity when none was
+    applied, or there is no lidar trajectory in the work area for this config)."""
+    S = np.eye(4)
+    trajectory = ref.work().result("trajectory", trajectory_key(config, ingest, sfm))
+    if trajectory is None:
+        return S
+    fusion = trajectory.report().get("fusion", {})
+    s, c = fusion.get("camera_scale_applied"), fusion.get("camera_scale_centre")
+    if s is None or c is None:
+        return S
+    S[:3, :3] *= float(s)
+    S[:3, 3] = (1.0 - float(s)) * np.asarray(c, float)
+    return S
+
+
 def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
                     sfm: StageResult | None = None) -> StageResult | None:
     """Sweeps -> kiss-icp (3-D clouds) fused with wheel odometry, the camera map (when given) and GNSS in gtsam;
@@ -183,11 +200,29 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     camera = _camera_trajectory(sfm, rig)
     if camera is not None:
         keys = keys_with_keyframes(keys, camera.t)
+    crisp = config.trajectory.scale.enabled and camera is not None
+    camera_scale: float | None = 1.0 if crisp else None  # crisp: no kiss-icp scale, then the crispness one
+
     def fuse(loop_closures=None):
         return fuse_trajectory(keys, config.trajectory, lidar=lidar, T_base_lidar=rig[sensor].T_base_sensor if sensor else None,
                                wheel=wheel, gnss=gnss, gnss_lever_arm=rig["gnss"].T_base_sensor[:3, 3] if "gnss" in rig else None,
-                               camera=camera, loop_closures=loop_closures)
+                               camera=camera, loop_closures=loop_closures, camera_scale=camera_scale)
     fused = fuse()
+    scale_report = None
+    if crisp and fused.report.get("camera_anchored"):  # the camera map's metric scale, from the lidar map's crispness
+        from stages.trajectory import refine_on_ground
+        from stages.trajectory.scale import crisp_scale
+
+        judged: Any = fused
+        if config.trajectory.ground_refine.enabled:  # the shake blurs the soil into "structure": judge without it
+            judged = refine_on_ground(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(), fused, rig,
+                                      config.trajectory.ground_refine)
+        est = crisp_scale(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(), judged, rig,
+                          config.trajectory.scale, config.trajectory.fusion.camera_scale_max_change)
+        scale_report = est.report
+        if est.scale is not None:
+            camera_scale = est.scale
+            fused = fuse()
     lanes_report: list[dict] = []
     if config.trajectory.lanes.enabled:  # cross-lane consistency: lane clouds registered, loop closures, solved again
         from stages.trajectory.lanes import cross_lane_factors
@@ -217,7 +252,7 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
                   "camera_keyframes": 0 if camera is None else len(camera),
                   "n_keys": len(keys), "n_wheel": 0 if wheel is None else len(wheel.t), "n_gnss": 0 if gnss is None else len(gnss),
                   "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o,
-                  "lanes": lanes_report, "ground_refine": ground_report}
+                  "scale": scale_report, "lanes": lanes_report, "ground_refine": ground_report}
         write_report(out, report, started)
     return work.result("trajectory", key)
 

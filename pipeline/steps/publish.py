@@ -305,7 +305,12 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
     from pipeline.steps.lidar import load_gpc
 
     cloud = load_gpc(gpc) if gpc is not None else None  # the merge takes its posts, the version its points
-    merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants, cloud)
+    lidar_frame = None
+    if gpc is not None:  # the lidar map took the camera map at the lidar's metric scale: both share that frame
+        from pipeline.steps.lidar import camera_to_lidar
+
+        lidar_frame = camera_to_lidar(ref, config, ingest, sfm)
+    merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants, cloud, lidar_frame)
     with tempfile.TemporaryDirectory(prefix="farmmap-publish-") as tmp:
         staging = Path(tmp)
         _copy(ingest, ["rig.json"], staging)

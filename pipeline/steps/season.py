@@ -89,13 +89,26 @@ def _plant_centres(plants: StageResult, rows: list[dict[str, str]]) -> F64:
     return np.column_stack([xy, np.asarray(z, dtype=np.float64)])
 
 
+def _moved_poses(T: F64, F: F64) -> F64:
+    """Poses (K, 4, 4) with their positions moved by the similarity F (4, 4: s I, t) and their rotations kept."""
+    out = np.array(T, dtype=np.float64, copy=True)
+    out[:, :3, 3] = out[:, :3, 3] @ F[:3, :3].T + F[:3, 3]
+    return out
+
+
 def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResult | None, config: FarmmapConfig,
-             gpc: Any = None):
+             gpc: Any = None, lidar_frame: F64 | None = None):
     """The date's DateMap (own frame): base_link keyframe poses, GNSS fixes, plants (none without the lidar map)
-    and the posts of its G-PC (none without one, or with season.structure.enabled off)."""
+    and the posts of its G-PC (none without one, or with season.structure.enabled off).
+
+    lidar_frame (4, 4): the similarity from the camera map's frame to the lidar map's (pipeline.steps.lidar
+    camera_to_lidar: the lidar's metric scale of the camera map), applied to the keyframes so that both maps of
+    the date share the DateMap's frame; None: the identity."""
     from stages.season import DateGnss, DateMap, DatePlants, post_centres
 
     _, t, T_cam = _camera_keyframes(sfm)
+    if lidar_frame is not None:
+        T_cam = _moved_poses(T_cam, lidar_frame)
     rig = json.loads((ingest.path / "rig.json").read_text())
     T_base = T_cam @ np.linalg.inv(np.asarray(rig["camera"], float)) if "camera" in rig else T_cam
     keep = np.concatenate([[True], np.diff(t) > 0])
@@ -121,9 +134,10 @@ def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResu
 
 
 def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, keyframes: StageResult,
-            sfm: StageResult, config: FarmmapConfig):
+            sfm: StageResult, config: FarmmapConfig, lidar_frame: F64):
     """The visual cross-date constraint: up to visual.max_keyframes of the date's keyframes relocalised in the
-    parent's camera map (its relocalisation indices, newest date first, as pipeline.localize answers)."""
+    parent's camera map (its relocalisation indices, newest date first, as pipeline.localize answers); the date's
+    keyframes are taken in its lidar map's frame (lidar_frame, as date_map)."""
     import cv2
 
     from pipeline.localize import reloc_indices
@@ -135,6 +149,7 @@ def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, key
         return None, {"ok": False, "reason": f"version {parent.name} has no relocalisation index"}
     relocs = [(d, Relocalizer(load_index(parent.local_path(rel).parent), config.reloc, None)) for d, rel in indices]
     names, _, T_cam = _camera_keyframes(sfm)
+    T_cam = _moved_poses(T_cam, lidar_frame)
     pick = np.unique(np.linspace(0, len(names) - 1, min(config.season.visual.max_keyframes, len(names))).astype(int))
     own, prev = [], []
     for i in pick:
@@ -151,9 +166,15 @@ def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, key
 
 
 def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, ingest: StageResult,
-               keyframes: StageResult, sfm: StageResult, plants: StageResult | None, gpc: Any = None) -> Merged:
+               keyframes: StageResult, sfm: StageResult, plants: StageResult | None, gpc: Any = None,
+               lidar_frame: F64 | None = None) -> Merged:
     """Merge the date into the season of the version it extends (a new season when there is none); gpc: the
-    date's loaded G-PC (stages.gpc.Gpc), whose posts anchor the registration, or None."""
+    date's loaded G-PC (stages.gpc.Gpc), whose posts anchor the registration, or None; lidar_frame: the camera
+    map frame -> lidar map frame similarity (date_map), None: the identity.
+
+    Each date's frame in the season (season.json "frames") is its camera map's frame moved by lidar_frame (the
+    lidar's metric scale), then scaled by the visual fit to the season; its correction (own camera map frame ->
+    common) is the merge's rigid correction times that frame."""
     from stages.season import SeasonState, merge_season
     from stages.season.types import scaled_date_map
 
@@ -161,23 +182,29 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
     if parent is not None and SEASON_JSON not in parent.files:
         parent = None  # a version from before the seasonal merge: the season starts again with this date
     state, previous_corr, constraints, visual = None, {}, [], {"ok": False, "reason": "first date of the season"}
+    S = np.eye(4) if lidar_frame is None else np.asarray(lidar_frame, dtype=np.float64)
     scales: dict[str, float] = {}
+    frames: dict[str, F64] = {}
     if parent is not None:
         season = parent.read_json(SEASON_JSON)
         state = SeasonState.from_dict(season["state"])
         previous_corr = {d: np.asarray(T, float) for d, T in season["corrections"].items()}
         scales = {d: float(v) for d, v in season.get("scales", {}).items()}
+        frames = {d: np.asarray(season["frames"][d], float) if d in season.get("frames", {}) else _scaling(scales.get(d, 1.0))
+                  for d in previous_corr}  # a version from before the frames: the visual scale alone
         ref_date = state.dates[-1]
-        T_parent_ref = previous_corr[ref_date] @ _scaling(1.0 / scales.get(ref_date, 1.0))  # from its scaled frame
-        c, visual = _visual(parent, ref_date, T_parent_ref, date, keyframes, sfm, config)
+        T_parent_ref = previous_corr[ref_date] @ np.linalg.inv(frames[ref_date])  # from its frame in the season
+        c, visual = _visual(parent, ref_date, T_parent_ref, date, keyframes, sfm, config, S)
         constraints = [c] if c is not None else []
     # the date's own frame at the season's scale: the visual fit's, when it tied the date to the season
     scales[date] = float(visual["scale"]) if constraints else 1.0
-    dm = scaled_date_map(date_map(date, ingest, sfm, plants, config, gpc), scales[date])
+    frames[date] = _scaling(scales[date]) @ S
+    dm = scaled_date_map(date_map(date, ingest, sfm, plants, config, gpc, S), scales[date])
     result = merge_season([dm], config.season, previous=state, constraints=constraints)
     report = {"parent": parent.name if parent else None, "visual": visual, "scales": dict(scales),
+              "lidar_scale": float(S[0, 0]), "frames": {d: F.tolist() for d, F in frames.items()},
               "posts": 0 if dm.structure is None else len(dm.structure), **result.report}
-    corrections = {d: np.asarray(C, float) @ _scaling(scales.get(d, 1.0)) for d, C in result.corrections.items()}
+    corrections = {d: np.asarray(C, float) @ frames[d] for d, C in result.corrections.items()}
     return Merged(result, parent, corrections, previous_corr, report)
 
 
@@ -192,4 +219,4 @@ def season_json(merged: Merged) -> dict[str, Any]:
     correction) and each date's scale."""
     return {"state": merged.result.state.to_dict(),
             "corrections": {d: np.asarray(T).tolist() for d, T in merged.corrections.items()},
-            "scales": merged.report.get("scales", {})}
+            "scales": merged.report.get("scales", {}), "frames": merged.report.get("frames", {})}

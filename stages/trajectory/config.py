@@ -202,7 +202,8 @@ class FusionConfig(BaseModel):
         description="camera_anchor: rescale the camera map about its centre by the lidar odometry's travel over the "
                     "same key intervals (sum over the trusted, not inflated, lidar factors): the camera map's metric "
                     "scale is the wheel odometry's, 1-2 % off (demo date: 1.28 % short, 7 cm at the row ends), "
-                    "lidar ranges are metric.",
+                    "lidar ranges are metric. Used only with trajectory.scale off (the crispness of the lidar map "
+                    "measures the scale where kiss-icp's travel is degenerate) and when no scale is given.",
     )
     camera_scale_min_factors: int = Field(
         50, ge=1, description="camera_scale_from_lidar: fewer trusted lidar factors than this leave the scale alone."
@@ -420,6 +421,39 @@ class GroundRefineConfig(BaseModel):
     min_points: int = Field(2000, ge=10, description="With fewer usable points the trajectory is left as it is.")
 
 
+class ScaleConfig(BaseModel):
+    """The camera map's metric scale measured by the lidar map's crispness (stages.trajectory.scale)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = Field(
+        True,
+        description="When the trajectory is anchored on the camera map, rescale the anchors by the scale at which "
+                    "the lidar points above the soil are crispest (fewest occupied voxels). The camera map's metric "
+                    "scale is the wheel odometry's (demo season: 0.1-1.1 % off), and a plant seen by the spinning "
+                    "lidar from 12 m behind and 12 m ahead is smeared along the travel by that fraction of 24 m. "
+                    "Off: the kiss-icp travel of fusion.camera_scale_from_lidar (degenerate on a flat field).",
+    )
+    points_per_sweep: int = Field(3000, ge=1, description="Points drawn from each 3-D sweep (at random, seeded).")
+    points_per_scan: int = Field(100, ge=1, description="Points drawn from each 2-D scan.")
+    min_range_m: float = Field(0.3, ge=0, description="Returns nearer than this (the platform) are not used.")
+    max_range_m: float = Field(12.0, gt=0, description="Returns farther than this are not used.")
+    max_base_height_m: float = Field(
+        5.0, description="Only points at most this high in base_link are used (a roof adds nothing).")
+    soil_cell_m: float = Field(0.25, gt=0, description="Cell of the soil height (a low percentile of its points).")
+    soil_percentile: float = Field(20.0, gt=0, lt=100, description="The soil height of a cell: this percentile.")
+    structure_height_m: float = Field(
+        0.04, ge=0, description="Points at least this far above the soil are structure (plants, posts): the soil "
+                                "and the beds run along the travel and do not blur with the scale.")
+    voxel_m: float = Field(0.02, gt=0, description="Voxel of the occupancy count (averaged over two grid offsets).")
+    coarse_step: float = Field(0.0025, gt=0, description="Step of the scale search over 1 +- fusion.camera_scale_max_change.")
+    fine_step: float = Field(0.00025, gt=0, description="Step of the refinement around the coarse minimum (then a parabola).")
+    min_contrast: float = Field(
+        0.02, ge=0, description="The occupancy 1 % of scale away from the minimum must exceed the minimum's by at "
+                                "least this fraction; a flatter curve (too little structure) leaves the scale alone.")
+    min_structure_points: int = Field(20_000, ge=1, description="With fewer structure points the scale is left alone.")
+
+
 class TrajectoryConfig(BaseModel):
     """The lidar trajectory: kiss-icp odometry, degeneracy, fusion with wheel odometry and GNSS, pushbroom assembly."""
 
@@ -447,6 +481,8 @@ class TrajectoryConfig(BaseModel):
     lanes: LanesConfig = Field(default_factory=LanesConfig, description="Cross-lane consistency of the lidar map.")
     ground_refine: GroundRefineConfig = Field(
         default_factory=GroundRefineConfig, description="Height, roll and pitch refined on the soil the lidars see.")
+    scale: ScaleConfig = Field(
+        default_factory=ScaleConfig, description="The camera map's metric scale from the lidar map's crispness.")
 
     @field_validator("kiss_icp")
     @classmethod

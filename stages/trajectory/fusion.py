@@ -210,7 +210,8 @@ def _initial(t_keys: F64, lidar_f: list, wheel_f: list, camera_f: list, gnss: Gn
 def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryResult | None = None,
                     T_base_lidar: F64 | None = None, wheel: Odometry | None = None, gnss: GnssEnu | None = None,
                     gnss_lever_arm: F64 | None = None, camera: Trajectory | None = None,
-                    loop_closures: list[tuple[int, int, F64, F64]] | None = None) -> FusedTrajectory:
+                    loop_closures: list[tuple[int, int, F64, F64]] | None = None,
+                    camera_scale: float | None = None) -> FusedTrajectory:
     """Fused base_link trajectory in ENU at t_keys (M,) (e.g. the lidar sweep times, or decimated odometry times).
 
     lidar + T_base_lidar (4, 4): kiss_icp_odometry's result and the lidar mount.
@@ -220,6 +221,8 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
     keyframes that are keys (camera.keys_with_keyframes) give factors, and only its relative motion is used.
     loop_closures: (key a, key b, T_rel (4, 4), sigmas (6,) gtsam [rot, trans]) between-factors, e.g. the cross-lane
     registrations of lanes.cross_lane_factors, under config.lanes' robust kernel.
+    camera_scale: with camera anchors, the scale applied to their positions about their centre (e.g. scale.crisp_scale
+    of a first fusion; 1.0: none); None: the lidar odometry's travel when fusion.camera_scale_from_lidar.
     Without GNSS the world is the odometry frame at the first key.
     """
     f = config.fusion
@@ -244,18 +247,25 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
         init = se3.interpolate(np.asarray(camera.t), np.asarray(camera.T_world_base), np.clip(t_keys, camera.t[0], camera.t[-1]))
         init_info = {"aligned_to_gnss": False, "anchored_to_camera_map": True, "camera_anchors": len(anchor)}
         camera_f = []  # the priors hold what the increments would
-        if f.camera_scale_from_lidar and lidar_f:
+        scale = camera_scale
+        if scale is not None:
+            init_info["camera_scale"] = scale
+        elif f.camera_scale_from_lidar and lidar_f:
             scale, n_scale = _lidar_scale(lidar_f, init)
             init_info.update(camera_scale_factors=n_scale)
             if scale is not None and n_scale >= f.camera_scale_min_factors:
                 init_info["camera_scale_from_lidar"] = scale
-                if abs(scale - 1.0) <= f.camera_scale_max_change:
-                    centre = np.mean([T[:3, 3] for _, T in anchor], axis=0)
-                    anchor = [(k, _scaled(T, centre, scale)) for k, T in anchor]
-                    init = np.stack([_scaled(T, centre, scale) for T in init])
-                else:
+                if abs(scale - 1.0) > f.camera_scale_max_change:
                     init_info["warning"] = (f"lidar odometry would scale the camera map by {scale:.3f}: beyond "
                                             f"camera_scale_max_change, left unscaled")
+                    scale = None
+            else:
+                scale = None
+        if scale is not None and scale != 1.0:
+            centre = np.mean([T[:3, 3] for _, T in anchor], axis=0)
+            init_info.update(camera_scale_applied=scale, camera_scale_centre=centre.tolist())
+            anchor = [(k, _scaled(T, centre, scale)) for k, T in anchor]
+            init = np.stack([_scaled(T, centre, scale) for T in init])
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     for i, T in enumerate(init):
         values.insert(i, gtsam.Pose3(T))

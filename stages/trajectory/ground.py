@@ -77,9 +77,13 @@ class RefinedTrajectory:
     report: dict[str, Any] = field(default_factory=dict)
 
 
-def _collect(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, cfg: GroundRefineConfig,
-             rng: np.random.Generator) -> tuple[F64, F32, F32, dict[str, int]]:
-    """Firing times (N,), base_link points q (N, 3) and base_link origins p (N, 3) of the subsample, time ordered."""
+def sample_points(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, *, min_range_m: float,
+                  max_range_m: float, max_base_height_m: float, points_per_sweep: int, points_per_scan: int,
+                  rng: np.random.Generator) -> tuple[F64, F32, F32, F32, dict[str, int]]:
+    """A random subsample of every sweep's and scan's points placed by the trajectory at each point's firing time:
+    firing times (N,), the points q in base_link (N, 3), their offsets v = R(t) q from the base_link origin (N, 3)
+    and the base_link origins p (N, 3), time ordered; the point in the world is p + v. Kept: range within
+    [min_range_m, max_range_m], at most max_base_height_m high in base_link, inside the trajectory's span."""
     t0, t1 = float(trajectory.t[0]), float(trajectory.t[-1])
     ts: list[F64] = []
     qs: list[F32] = []
@@ -92,15 +96,15 @@ def _collect(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, cfg: Gro
         t = s.t + dt
         r = np.linalg.norm(pts, axis=1)
         q = se3.transform(rig[s.sensor].T_base_sensor, pts)
-        ok = np.flatnonzero((r >= cfg.min_range_m) & (r <= cfg.max_range_m) & (t >= t0) & (t <= t1) & (q[:, 2] <= cfg.max_base_height_m))
-        n = cfg.points_per_sweep if s.kind == "cloud" else cfg.points_per_scan
+        ok = np.flatnonzero((r >= min_range_m) & (r <= max_range_m) & (t >= t0) & (t <= t1) & (q[:, 2] <= max_base_height_m))
+        n = points_per_sweep if s.kind == "cloud" else points_per_scan
         counts["n_sweeps" if s.kind == "cloud" else "n_scans"] += 1
         if ok.size > n:
             ok = rng.choice(ok, n, replace=False)
         ts.append(t[ok])
         qs.append(q[ok].astype(np.float32))
     if not ts:
-        return np.zeros(0), np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), counts
+        return np.zeros(0), np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), counts
     t = np.concatenate(ts)
     q = np.concatenate(qs)
     order = np.argsort(t, kind="stable")
@@ -112,7 +116,7 @@ def _collect(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, cfg: Gro
         v[a:a + 200_000] = np.einsum("nij,nj->ni", T[:, :3, :3], q[a:a + 200_000].astype(np.float64))
         p[a:a + 200_000] = T[:, :3, 3]
     counts["n_points"] = int(t.size)
-    return t, v, p, counts
+    return t, q, v, p, counts
 
 
 def _cell_medians(xyz: F64, cell_m: float) -> tuple[F64, F64, NDArray[np.int64]]:
@@ -186,7 +190,9 @@ def refine_on_ground(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, 
     rng = np.random.default_rng(seed)
     tk = np.asarray(trajectory.t, dtype=np.float64)
     T_keys = np.asarray(trajectory.T_world_base, dtype=np.float64)
-    t, v32, p32, counts = _collect(sweeps, trajectory, rig, cfg, rng)
+    t, _, v32, p32, counts = sample_points(sweeps, trajectory, rig, min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m,
+                                        max_base_height_m=cfg.max_base_height_m, points_per_sweep=cfg.points_per_sweep,
+                                        points_per_scan=cfg.points_per_scan, rng=rng)
     report: dict[str, Any] = {**counts, "knot_s": cfg.knot_s, "cell_m": cfg.cell_m}
     if t.size < cfg.min_points or tk[-1] - tk[0] < 2 * cfg.knot_s:
         report.update(applied=False, reason=f"{t.size} ground points (min_points {cfg.min_points}) over "

@@ -163,8 +163,10 @@ def _ingest(work: WorkArea) -> StageResult:
     return _result(work, "ingest", stage_key("ingest", None, {"survey": DATE}), files, {"referenced": True})
 
 
-def _lidar_map(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult) -> dict[str, StageResult]:
-    """trajectory, gpc, plants and lidar_eval results under the keys the lidar steps give them."""
+def _lidar_map(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult,
+               fusion: dict | None = None) -> dict[str, StageResult]:
+    """trajectory, gpc, plants and lidar_eval results under the keys the lidar steps give them; fusion: the
+    trajectory report's fusion block (e.g. the scale it applied to the camera map)."""
     from stages.gpc.io import write_laz, write_ply
     from stages.plants import evaluate_plants
 
@@ -174,7 +176,8 @@ def _lidar_map(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: 
         write_csv(out / "trajectory.csv", TRAJECTORY_HEADER,
                   [(f"{0.1 * i:.6f}", f"{2.0 + 0.1 * i:.5f}", "1.00000", "0.00000", "1", "0", "0", "0") for i in range(36)])
 
-    trajectory = _result(work, "trajectory", trajectory_key(config, ingest, sfm), trajectory_files, {"n_keys": 36})
+    trajectory = _result(work, "trajectory", trajectory_key(config, ingest, sfm), trajectory_files,
+                         {"n_keys": 36, "fusion": fusion or {}})
     cloud = farm_field.survey_gpc()
 
     def gpc_files(out: Path) -> None:
@@ -281,6 +284,42 @@ def test_a_version_holds_the_lidar_map_once_it_is_built(date) -> None:
     # publishing the same inputs again returns the version already published
     assert _publish(resource, ingest, keyframes, sfm, grid) == name
     assert [v.name for v in MapStore(resource.store_root).versions(FIELD)] == ["v0001", "v0002"]
+
+
+def test_the_camera_map_takes_the_lidar_maps_metric_scale(date) -> None:
+    """A lidar trajectory that rescaled its camera anchors (stages.trajectory.scale) made a lidar map at another scale
+    than the camera map: the version puts both in one frame, the camera map moved by that similarity first
+    (season.json "frames"), the G-PC as it is."""
+    ref, config, resource, ingest, keyframes, sfm, grid = date
+    s, c = 1.012, np.array([3.0, 1.0, 0.5])
+    _lidar_map(ref, config, ingest, sfm, {"camera_scale_applied": s, "camera_scale_centre": c.tolist()})
+    version = load_map(resource.store_root, FIELD, _publish(resource, ingest, keyframes, sfm, grid))
+    season = version.read_json("season.json")
+    S = np.asarray(season["frames"][DATE])
+    np.testing.assert_allclose(S[:3, :3], s * np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(S[:3, 3], (1 - s) * c, atol=1e-12)
+    C = np.asarray(season["corrections"][DATE])  # camera map frame -> common: the rigid correction after S
+    rigid = C @ np.linalg.inv(S)
+    np.testing.assert_allclose(rigid[:3, :3] @ rigid[:3, :3].T, np.eye(3), atol=1e-9)
+    own = {r["image"]: np.array([float(r[k]) for k in ("x", "y", "z")]) for r in _rows(sfm.path / "keyframes.csv")}
+    published = {r["image"]: np.array([float(r[k]) for k in ("x", "y", "z")]) for r in _rows(version.local_path("keyframes.csv"))}
+    for name, p in own.items():
+        np.testing.assert_allclose(published[name], C[:3, :3] @ p + C[:3, 3], atol=2e-4)
+    a, b = list(own), list(own)[-1:] + list(own)[:-1]  # the camera map's spacing grew by s
+    ratio = [np.linalg.norm(published[x] - published[y]) / np.linalg.norm(own[x] - own[y]) for x, y in zip(a, b) if x != y]
+    assert np.allclose(ratio, s, atol=1e-4)
+    import open3d as o3d
+
+    ply = np.asarray(o3d.io.read_point_cloud(str(version.local_path("gpc.ply"))).points)
+    gpc = next(ref.work().root.glob("gpc-*"))
+    source = np.asarray(o3d.io.read_point_cloud(str(gpc / "gpc.ply")).points)
+    np.testing.assert_allclose(ply, source @ rigid[:3, :3].T + rigid[:3, 3], atol=1e-5)  # the lidar map: rigid only
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    return list(csv.DictReader(path.open()))
 
 
 def test_the_refresh_job_stays_camera_only() -> None:

@@ -1,0 +1,91 @@
+"""crisp_scale: a trajectory whose positions are 1.3 % short (a camera map at the wheel odometry's scale) smears
+every plant the spinning lidar sees from behind and ahead; the scale at which the map is crispest is the metric one.
+A bare field (nothing above the soil) cannot tell, and says so."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from trajsim import Scene, Serpentine, rpy, spinning_sweep
+
+from pipeline.types import Rig, SensorMount, Sweep
+from stages.trajectory import fuse_trajectory, se3
+from stages.trajectory.camera import camera_base_trajectory, keys_with_keyframes
+from stages.trajectory.config import ScaleConfig, TrajectoryConfig
+from stages.trajectory.scale import crisp_scale
+
+T_TOP = rpy(0, 0, 0, (0.1, 0.0, 1.45))  # the demo rig's spinning lidar
+PATH = Serpentine(lanes=2, length=8.0, spacing=2.0, speed=0.8)
+SHORT = 0.987  # the camera map's scale: 1.3 % short
+
+
+class _Poses:
+    def __init__(self, t: np.ndarray, T: np.ndarray) -> None:
+        self.t, self.T_world_base = t, T
+
+
+def _scaled(T: np.ndarray, s: float) -> np.ndarray:
+    out = T.copy()
+    c = T[:, :3, 3].mean(axis=0)
+    out[:, :3, 3] = c + s * (T[:, :3, 3] - c)
+    return out
+
+
+def _sweeps(scene: Scene) -> list[Sweep]:
+    rng = np.random.default_rng(2)
+    return [Sweep(float(t0), "lidar_top", "cloud",
+                  *spinning_sweep(scene, PATH.T_world_base, T_TOP, float(t0), az_step_deg=1.0, noise_m=0.01, rng=rng))
+            for t0 in np.arange(0.0, PATH.duration - 0.1, 0.1)]
+
+
+def _rig() -> Rig:
+    return Rig({"lidar_top": SensorMount("lidar_top", None, T_TOP)})
+
+
+@pytest.fixture(scope="module")
+def field() -> Scene:
+    plants = [[x, y, 0.08, 0.08] for y in (-1.0, 1.0, 3.0) for x in np.arange(0.4, 8.0, 0.5)]  # young plants
+    posts = [[x, y, 0.05, 1.2] for y in (-2.0, 4.0) for x in (0.0, 4.0, 8.0)]
+    return Scene(ground=True, posts=np.array(posts, float), spheres=np.array(plants, float))
+
+
+@pytest.fixture(scope="module")
+def sweeps(field: Scene) -> list[Sweep]:
+    return _sweeps(field)
+
+
+def test_the_metric_scale_is_where_the_lidar_map_is_crispest(sweeps: list[Sweep]) -> None:
+    t = np.arange(0.0, PATH.duration, 0.05)
+    short = _Poses(t, _scaled(PATH.T_world_base(t), SHORT))
+    est = crisp_scale(sweeps, short, _rig(), ScaleConfig(min_structure_points=2000), max_change=0.05)
+    # 1 cm range noise pulls the crispest scale about 0.1 % low (noise-free: 1.00000 on the truth); the error left
+    # is a tenth of the camera map's
+    assert est.scale == pytest.approx(1 / SHORT, abs=0.0015), est.report
+    assert est.report["contrast"] > 0.02 and est.report["n_structure"] >= 2000
+    right = crisp_scale(sweeps, _Poses(t, PATH.T_world_base(t)), _rig(), ScaleConfig(min_structure_points=2000),
+                        max_change=0.05)
+    assert right.scale == pytest.approx(1.0, abs=0.0015), right.report
+
+
+def test_a_bare_field_leaves_the_scale_alone() -> None:
+    t = np.arange(0.0, PATH.duration, 0.05)
+    bare = _sweeps(Scene(ground=True))
+    est = crisp_scale(bare, _Poses(t, _scaled(PATH.T_world_base(t), SHORT)), _rig(), ScaleConfig(), max_change=0.05)
+    assert est.scale is None and "structure points" in est.report["reason"], est.report
+
+
+def test_the_given_camera_scale_rescales_the_anchors_about_their_centre() -> None:
+    """fuse_trajectory(camera_scale=s): the anchored trajectory is the camera map's, its positions scaled by s about
+    the anchors' centre, which the report gives (pipeline.steps.lidar.camera_to_lidar reads it back)."""
+    T_base_cam = rpy(-90, 0, -90, (0.2, 0.0, 1.0))
+    t_kf = np.arange(0.0, PATH.duration, 0.5)
+    T_kf = _scaled(PATH.T_world_base(t_kf), SHORT)
+    camera = camera_base_trajectory(t_kf, T_kf @ T_base_cam, T_base_cam)
+    keys = keys_with_keyframes(np.arange(0.0, PATH.duration, 0.1), camera.t)
+    fused = fuse_trajectory(keys, TrajectoryConfig(), camera=camera, camera_scale=1 / SHORT)
+    assert fused.report["camera_anchored"] and fused.report["camera_scale_applied"] == pytest.approx(1 / SHORT)
+    c = np.asarray(fused.report["camera_scale_centre"])
+    at_kf = se3.interpolate(fused.t, fused.T_world_base, t_kf)[:, :3, 3]
+    expected = c + (T_kf[:, :3, 3] - c) / SHORT
+    assert np.abs(at_kf - expected).max() < 0.005
+    assert np.abs(at_kf - PATH.T_world_base(t_kf)[:, :3, 3]).max() < 0.005  # metric again: the truth
