@@ -348,7 +348,9 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         merge = {"parent": report["parent"], "visual": report["visual"], "registrations": [
                      {k: (v if not isinstance(v, float) or np.isfinite(v) else None) for k, v in r.items()}
                      for r in report.get("registrations", [])],
-                 "posts": report.get("posts"), "scales": report.get("scales"), "n_plants": report.get("n_plants"),
+                 "posts": report.get("posts"), "scales": report.get("scales"),
+                 "lidar_scales": {d: float(np.asarray(F)[0, 0]) / float(report.get("scales", {}).get(d, 1.0))
+                                  for d, F in report.get("frames", {}).items()}, "n_plants": report.get("n_plants"),
                  "n_cross_outliers": report.get("n_cross_outliers"),
                  "corrections": {d: v["correction"] for d, v in report["dates"].items()},
                  "placed_by": {d: v["placed_by"] for d, v in report["dates"].items()}}

@@ -118,7 +118,7 @@ def _guessed_corrections(prev: SeasonState, before: dict[str, F64], new_dates: S
     identity, i.e. both dates' georegistrations. Two demo dates' own frames differ by 9.5 deg of yaw (their GNSS
     headings), beyond any plausible yaw search, where the visual constraint puts them within centimetres. A
     rescaled date's guess is the rigid camera correction of its rescaled frame applied to its lidar map as it is,
-    unscaled: the lidar maps of the demo dates agree in scale where their camera maps do not (_lidar_corrections).
+    unscaled: the lidar map keeps its own (metric) frame (_lidar_corrections).
     before: the earlier dates' camera corrections from the previous merge."""
     camera = dict(before)
     guess = {d: (L if L is not None else camera[d]) for d, L in zip(prev.dates, prev.lidar_corrections_or_none())}
@@ -141,11 +141,10 @@ def _lidar_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Seq
     A new date with one frame (DateMap.scale 1) takes its camera correction; a rescaled one its best accepted plant
     registration (most inliers) to an earlier date, and without one its camera correction.
 
-    Why apart from the camera map's: on the full demo dates the camera maps differ in scale by up to 1.2 % (the
-    visual fit; each takes its scale from its own GNSS), while their lidar maps agree: 2018-06-02's plants register
-    to the two earlier dates' with 47 and 43 inliers as they are, with 14 and 12 when scaled like its camera map.
-    So the camera map is rescaled to the season (pipeline.steps.season) and the lidar map is not, and the two are
-    placed each by its own ties. Put in the graph as rigid constraints, the plants pulled the rescaled camera maps
+    Why apart from the camera map's: the camera map is rescaled to the season by the visual fit (pipeline.steps.season)
+    and the lidar map is not: it is metric (stages.trajectory.scale; before that measured the scale, the full demo
+    dates' camera maps differed by up to 1.2 % and 2018-06-02's plants registered to the two earlier dates' with 47
+    and 43 inliers as they were, 14 and 12 scaled like its camera map). The two are placed each by its own ties. Put in the graph as rigid constraints, the plants pulled the rescaled camera maps
     apart (trajectory RMSE 4.0, 3.2 and 6.6 cm on three dates, against 1.8, 1.4 and 1.1 cm without them); placed by
     the camera correction, the plants of 2018-06-02 missed the earlier dates' (consistency 3.8 cm against 2.3)."""
     out: dict[str, F64] = {}

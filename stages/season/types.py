@@ -148,9 +148,9 @@ class Registration:
 
 def scaled_date_map(dm: DateMap, scale: float) -> DateMap:
     """The date with its camera map's frame (trajectory positions) scaled by `scale` about the origin, to the
-    season's scale. The lidar map (plant centres, structure) keeps its frame: on the demo dates the lidar maps agree
-    in scale where the camera maps, each scaled by its own GNSS, do not (stages.season.merge._lidar_corrections),
-    and the merge places it by its own registrations. GNSS fixes measure the world, not the map: kept."""
+    season's scale (the visual fit's). The lidar map (plant centres, structure) keeps its frame, which is metric
+    (the lidar trajectory measures its scale: stages.trajectory.scale), and the merge places it by its own
+    registrations (stages.season.merge._lidar_corrections). GNSS fixes measure the world, not the map: kept."""
     if scale == 1.0:
         return dm
     T = np.array(dm.T_world_base, dtype=np.float64, copy=True)
