@@ -100,6 +100,8 @@ class WorkArea:
             yield tmp
             if not (tmp / "report.json").exists():
                 raise RuntimeError(f"stage {stage} wrote no report.json in {tmp}")
+            # the stage's own wall time (write_report), not only the writing: the summary says what the build cost
+            seconds = json.loads((tmp / "report.json").read_text()).get("seconds")
             final = self.root / f"{stage}-{key}"
             if final.exists():  # an equal result finished meanwhile: keep it, results are deterministic
                 shutil.rmtree(tmp)
@@ -107,7 +109,7 @@ class WorkArea:
                 _fsync_tree(tmp)
                 os.replace(tmp, final)
             event("stage_built", stage=stage, key=key, folder=str(final),
-                  seconds=round(time.perf_counter() - started, 3))
+                  seconds=seconds if isinstance(seconds, (int, float)) else round(time.perf_counter() - started, 3))
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

@@ -41,6 +41,8 @@ def test_a_run_log_holds_start_stages_and_finish_and_the_summary_tells_built_fro
     assert {r["run"] for r in rows} == {log.run_id} and all(r["ts"].endswith("+00:00") for r in rows)
     assert rows[0]["args"] == ["map", "--date", "2018-05-04"] and rows[-1]["status"] == "ok"
     assert rows[2]["folder"].endswith("keyframes-k2") and rows[2]["seconds"] >= 0
+    result = work.result("keyframes", "k2")
+    assert result is not None and rows[2]["seconds"] == result.report()["seconds"]  # the stage's time, from its report
     summary = log.summary()
     assert [b["stage"] for b in summary["built"]] == ["keyframes"]
     assert [r["stage"] for r in summary["reused"]] == ["ingest"]
