@@ -60,9 +60,13 @@ class LpcConfig(BaseModel):
         "registration_generalized_icp.",
     )
     icp_distances_m: list[float] = Field(
-        [0.15, 0.06, 0.03, 0.015],
+        [0.2, 0.1, 0.05],
         min_length=1,
-        description="Coarse-to-fine ICP: one run per max correspondence distance, each from the previous result.",
+        description="Coarse-to-fine ICP: one run per max correspondence distance, each from the previous result. "
+        "It stops at 5 cm: a single sweep's few points above the soil are all that fixes the pose along the row, "
+        "and a finer last run (1.5 cm) drops those still a few cm off, so the along-row error stays (full demo "
+        "dates 2018-05-04 / 06-15 / 07-08, median / max mm: 11.4 / 50.0, 7.3 / 28.4, 6.1 / 19.3 with "
+        "[0.15, 0.06, 0.03, 0.015]; 9.7 / 41.3, 6.9 / 26.3, 5.3 / 20.2 with these).",
     )
     icp_iterations: int = Field(60, ge=1, description="ICP iterations per distance (ICPConvergenceCriteria).")
     structure_height_m: float = Field(

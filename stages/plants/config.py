@@ -125,12 +125,30 @@ class PlantsConfig(BaseModel):
         description="'power' split: rounds of re-measuring each plant's enclosing circle and re-assigning the points "
         "by the power diagram of those circles.",
     )
-    centre_method: Literal["circle", "centroid", "top"] = Field(
-        "circle",
+    centre_method: Literal["balanced", "circle", "centroid", "top"] = Field(
+        "balanced",
         description="Plant centre: 'circle' = centre of the minimum enclosing circle of the points' xy (unbiased by "
         "one-sided sampling, see detect.py), 'centroid' = mean xy of the points (the seed's K-means centroid), "
-        "'top' = mean xy of the highest 10 % of the points.",
+        "'top' = mean xy of the highest 10 % of the points, 'balanced' = the centroid where the surveyed path "
+        "passes on both sides and the row is not seen clearly more from one side (no one-sided sampling to lean "
+        "it, while an irregular outline moves the circle's centre), the circle elsewhere and without a path. R is "
+        "the enclosing circle's for 'circle' and 'balanced'.",
     )
+    balanced_reach_m: float = Field(
+        2.0, gt=0, description="'balanced': the surveyed path within this of the plant decides its sides."
+    )
+    balanced_max_resultant: float = Field(
+        0.3, ge=0, le=1,
+        description="'balanced': the path passes on both sides of the plant when the mean of the unit vectors from "
+        "it to those path points is at most this long (a lane on one side only: about 0.6 or more).",
+    )
+    balanced_max_imbalance: float = Field(
+        0.1, ge=0, le=0.5,
+        description="'balanced': and the row is not seen clearly more from one side: the median over its plants of "
+        "the fraction of a plant's points on one side of its circle centre (across the row) within this of one "
+        "half (demo dates' rows: up to 0.1 off; a row seen from one side only: far more).",
+    )
+    balanced_min_row_plants: int = Field(5, ge=1, description="'balanced': rows of fewer plants keep the circle.")
     trim_points: int = Field(
         8,
         ge=0,

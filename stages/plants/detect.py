@@ -41,7 +41,19 @@ points' xy only needs the outline, and even with one half of the outline
 missing it still holds the full widest chord, so its centre does not move;
 it is also the seed's enveloping cylinder with the least radius R
 (`centre_method` keeps the centroid and the top for comparison; the test
-field measures all three). Ground at the plant (z_ground): the soil level at
+field measures all three). Where the surveyed path passes on both sides of a
+plant and its row is not sampled clearly more on one side (the median over the
+row's plants of the fraction of a plant's points on one side of its circle
+centre within `balanced_max_imbalance` of one half), the centroid is not leaned
+by the sampling, while the circle's centre follows the plant's irregular
+outline (its longest leaves): the default `balanced` takes the centroid there
+and the circle elsewhere. The guard is coarse: one plant's halves differ by its
+shape, and the demo dates' rows spread by up to 0.1 about one half, so a row
+seen 43 / 57 (the test field's side-looking lidar, whose plants lean 1 cm to
+the sensor) passes it; only the path tells both sides apart (full demo season:
+median centre error 0.91 / 1.40 / 1.79 / 1.89 cm with the circle on 05-04,
+06-02, 06-15, 07-08; the centroid, with the circle's R, 0.58 / 1.00 / 1.45 /
+1.32). Ground at the plant (z_ground): the soil level at
 the centre plus the median offset of the soil in a ring round the plant
 (`soil_ring_gap_m`, `soil_ring_width_m`; not the DEM, which lies under the
 band). Height = `top_quantile` of z minus that ground; cone: geometry.fit_cone.
@@ -61,7 +73,7 @@ from scipy.spatial import cKDTree
 from sklearn.cluster import DBSCAN
 
 from stages.plants.config import PlantsConfig
-from stages.plants.geometry import Cone, fit_cone, row_order, trimmed_enclosing_circle
+from stages.plants.geometry import Cone, fit_cone, row_axes, row_order, trimmed_enclosing_circle
 
 
 class GpcLike(Protocol):
@@ -154,9 +166,44 @@ def _measure(
         c = xy.mean(axis=0)
     elif method == "top":
         c = xy[z >= np.quantile(z, 0.9)].mean(axis=0)
-    if method != "circle":
+    if method in ("centroid", "top"):
         r = float(np.linalg.norm(xy - c, axis=1).max())
     return c, r
+
+
+def seen_from_both_sides(centres: NDArray[np.float64], path_xy: NDArray[np.float64] | None, reach_m: float,
+                         max_resultant: float) -> NDArray[np.bool_]:
+    """(P,) whether the surveyed path (K, 2) passes on both sides of each centre (P, 2): the unit vectors from the
+    centre to the path points within reach_m average to at most max_resultant (False without a path)."""
+    out = np.zeros(len(centres), bool)
+    if path_xy is None or not len(path_xy) or not len(centres):
+        return out
+    for i, near in enumerate(cKDTree(path_xy).query_ball_point(centres, reach_m)):
+        v = path_xy[np.asarray(near, dtype=np.int64)] - centres[i]
+        n = np.linalg.norm(v, axis=1)
+        v = v[n > 1e-6] / n[n > 1e-6, None]
+        out[i] = len(v) >= 2 and float(np.linalg.norm(v.mean(axis=0))) <= max_resultant
+    return out
+
+
+def evenly_seen(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], row_gap_m: float,
+                max_imbalance: float, min_row_plants: int) -> NDArray[np.bool_]:
+    """(P,) whether each plant (circle centre, R, points) stands in a row sampled evenly on both sides: the median,
+    over the row's plants, of the fraction of a plant's points on the +across side of its circle centre lies within
+    max_imbalance of one half (rows of fewer than min_row_plants plants: False). One plant's halves differ by its
+    shape; a whole row's median only by how the row was seen."""
+    out = np.zeros(len(found), bool)
+    if len(found) < min_row_plants:
+        return out
+    centres = np.array([c for c, _, _ in found])
+    _, v = row_axes(centres)
+    frac = np.array([float(np.mean((pts[:, :2] - c) @ v > 0)) for c, _, pts in found])
+    _, rows = row_order(centres, row_gap_m)
+    for r in np.unique(rows):
+        sel = rows == r
+        if sel.sum() >= min_row_plants and abs(float(np.median(frac[sel])) - 0.5) <= max_imbalance:
+            out[sel] = True
+    return out
 
 
 def _split_group(xyz: NDArray[np.float64], config: PlantsConfig) -> list[NDArray[np.int64]]:
@@ -408,10 +455,13 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
     tree = cKDTree(all_pts[:, :2]) if len(found) else None
     reach = config.soil_ring_gap_m + config.soil_ring_width_m
     kept: list[tuple[NDArray[np.float64], float, float, float, NDArray[np.float64]]] = []
-    n_slender = n_low = n_steep = n_far = 0
+    n_slender = n_low = n_steep = n_far = n_centroid = 0
     far = (cKDTree(path_xy).query(centres)[0] > config.max_path_distance_m if path_xy is not None and len(path_xy)
            and len(centres) else np.zeros(len(centres), bool))
     thr_at = np.maximum(config.min_height_m, config.noise_sigmas * soil.sigma_at(centres))  # (P,)
+    both = (seen_from_both_sides(centres, path_xy, config.balanced_reach_m, config.balanced_max_resultant)
+            & evenly_seen(found, config.row_gap_m, config.balanced_max_imbalance, config.balanced_min_row_plants)
+            if config.centre_method == "balanced" else np.zeros(len(found), bool))
     slope = _ground_slope(gpc, centres, SLOPE_STEP_M)
     for i, (c, r, p) in enumerate(found):
         assert tree is not None
@@ -436,6 +486,9 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         if far[i]:  # at the edge of the lidars' reach: seen only at grazing incidence, from afar
             n_far += 1
             continue
+        if both[i]:  # its row seen evenly from both sides: the centroid, which an irregular outline does not move
+            c = p[:, :2].mean(axis=0)
+            n_centroid += 1
         kept.append((c, radius, height, zg, p))
     centres = np.array([k[0] for k in kept]).reshape(-1, 2)
     radii = np.array([k[1] for k in kept])
@@ -461,6 +514,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
                 "n_low_dropped": n_low,
                 "n_steep_dropped": n_steep,
                 "n_far_dropped": n_far,
+                "n_centroid_centres": n_centroid,
                 "n_plants": len(plants),
                 "n_rows": int(rows.max()) + 1 if len(rows) else 0,
                 "timings_s": {"detect": time.perf_counter() - t0},

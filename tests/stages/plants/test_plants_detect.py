@@ -153,3 +153,25 @@ def test_a_split_off_lobe_is_merged_back_and_touching_plants_are_not() -> None:
     touching = [plant(_disc(rng, 0.0, 0.0, 0.045)), plant(_disc(rng, 0.09, 0.0, 0.045))]  # outlines meet
     kept, n = _merge_nested(touching, config)
     assert n == 0 and len(kept) == 2
+
+
+def test_balanced_centres_need_the_path_on_both_sides_and_an_evenly_seen_row() -> None:
+    """centre_method 'balanced' takes the centroid only where the surveyed path passes on both sides of a plant and
+    its row is not seen clearly more from one side; a lane on one side, no path, or a row whose plants show only
+    one half keep the enclosing circle's centre."""
+    from stages.plants.detect import evenly_seen, seen_from_both_sides
+
+    centres = np.array([[x, 0.0] for x in np.arange(0.0, 3.0, 0.5)])
+    lane = lambda y: np.column_stack([np.arange(-3.0, 6.0, 0.1), np.full(90, y)])  # noqa: E731
+    assert seen_from_both_sides(centres, np.vstack([lane(-0.5), lane(0.5)]), 2.0, 0.3).all()
+    assert not seen_from_both_sides(centres, lane(-0.5), 2.0, 0.3).any()
+    assert not seen_from_both_sides(centres, None, 2.0, 0.3).any()
+    rng = np.random.default_rng(0)
+    disc = rng.uniform(-0.1, 0.1, (400, 2))
+    disc = disc[np.linalg.norm(disc, axis=1) < 0.1]
+    both = [(c, 0.1, np.column_stack([c + disc, np.full(len(disc), 0.2)])) for c in centres]
+    half = [(c, 0.1, np.column_stack([c + disc[disc[:, 1] < 0], np.full(int((disc[:, 1] < 0).sum()), 0.2)]))
+            for c in centres]
+    assert evenly_seen(both, 0.3, 0.1, 5).all()
+    assert not evenly_seen(half, 0.3, 0.1, 5).any()
+    assert not evenly_seen(both[:4], 0.3, 0.1, 5).any()  # too few plants in the row to tell
