@@ -202,7 +202,7 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
     dm = scaled_date_map(date_map(date, ingest, sfm, plants, config, gpc, S), scales[date])
     result = merge_season([dm], config.season, previous=state, constraints=constraints)
     report = {"parent": parent.name if parent else None, "visual": visual, "scales": dict(scales),
-              "lidar_scale": float(S[0, 0]), "frames": {d: F.tolist() for d, F in frames.items()},
+              "frames": {d: F.tolist() for d, F in frames.items()},
               "posts": 0 if dm.structure is None else len(dm.structure), **result.report}
     corrections = {d: np.asarray(C, float) @ frames[d] for d, C in result.corrections.items()}
     return Merged(result, parent, corrections, previous_corr, report)

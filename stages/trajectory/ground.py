@@ -79,10 +79,10 @@ class RefinedTrajectory:
 
 def sample_points(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, *, min_range_m: float,
                   max_range_m: float, max_base_height_m: float, points_per_sweep: int, points_per_scan: int,
-                  rng: np.random.Generator) -> tuple[F64, F32, F32, F32, dict[str, int]]:
+                  rng: np.random.Generator) -> tuple[F64, F32, F32, dict[str, int]]:
     """A random subsample of every sweep's and scan's points placed by the trajectory at each point's firing time:
-    firing times (N,), the points q in base_link (N, 3), their offsets v = R(t) q from the base_link origin (N, 3)
-    and the base_link origins p (N, 3), time ordered; the point in the world is p + v. Kept: range within
+    firing times (N,), offsets v = R(t) q from the base_link origin (N, 3) (q: the point in base_link) and the
+    base_link origins p (N, 3), time ordered; the point in the world is p + v. Kept: range within
     [min_range_m, max_range_m], at most max_base_height_m high in base_link, inside the trajectory's span."""
     t0, t1 = float(trajectory.t[0]), float(trajectory.t[-1])
     ts: list[F64] = []
@@ -104,7 +104,7 @@ def sample_points(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, *, 
         ts.append(t[ok])
         qs.append(q[ok].astype(np.float32))
     if not ts:
-        return np.zeros(0), np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), counts
+        return np.zeros(0), np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), counts
     t = np.concatenate(ts)
     q = np.concatenate(qs)
     order = np.argsort(t, kind="stable")
@@ -116,7 +116,7 @@ def sample_points(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, *, 
         v[a:a + 200_000] = np.einsum("nij,nj->ni", T[:, :3, :3], q[a:a + 200_000].astype(np.float64))
         p[a:a + 200_000] = T[:, :3, 3]
     counts["n_points"] = int(t.size)
-    return t, q, v, p, counts
+    return t, v, p, counts
 
 
 def _cell_medians(xyz: F64, cell_m: float) -> tuple[F64, F64, NDArray[np.int64]]:
@@ -190,7 +190,7 @@ def refine_on_ground(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, 
     rng = np.random.default_rng(seed)
     tk = np.asarray(trajectory.t, dtype=np.float64)
     T_keys = np.asarray(trajectory.T_world_base, dtype=np.float64)
-    t, _, v32, p32, counts = sample_points(sweeps, trajectory, rig, min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m,
+    t, v32, p32, counts = sample_points(sweeps, trajectory, rig, min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m,
                                         max_base_height_m=cfg.max_base_height_m, points_per_sweep=cfg.points_per_sweep,
                                         points_per_scan=cfg.points_per_scan, rng=rng)
     report: dict[str, Any] = {**counts, "knot_s": cfg.knot_s, "cell_m": cfg.cell_m}

@@ -98,14 +98,14 @@ def crisp_scale(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, confi
     there is too little structure, the occupancy curve is too flat, or its minimum is on the edge of the search.
     """
     started = time.perf_counter()
-    t, q32, v32, p32, counts = sample_points(sweeps, trajectory, rig, min_range_m=config.min_range_m,
+    t, v32, p32, counts = sample_points(sweeps, trajectory, rig, min_range_m=config.min_range_m,
                                         max_range_m=config.max_range_m, max_base_height_m=config.max_base_height_m,
                                         points_per_sweep=config.points_per_sweep, points_per_scan=config.points_per_scan,
                                         rng=np.random.default_rng(seed))
     report: dict[str, Any] = {**counts, "max_change": max_change}
     p = p32.astype(np.float64)
     x = p + v32.astype(np.float64)
-    del t, q32, v32, p32
+    del t, v32, p32
     keep = structure_mask(x, config.soil_cell_m, config.soil_percentile, config.structure_height_m) if len(x) else \
         np.zeros(0, bool)
     report["n_structure"] = n_s = int(keep.sum())
