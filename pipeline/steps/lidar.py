@@ -366,31 +366,57 @@ def _perturbed(T: F64, rng: np.random.Generator) -> F64:
 
 @dataclass(frozen=True, eq=False)
 class LpcQuery:
-    """One query sweep of a survey as lidar_eval localises it: points in base_link, the guess, the truths."""
+    """One query of a survey as lidar_eval localises it: its sweeps in base_link (the query's own, then the rest of
+    its sequence, in time order), the guess and the truths of the first sweep's pose."""
 
-    file: str
-    points: F64  # (M, 3) base_link
+    file: str  # the first sweep's
+    sweeps: list[F64]  # each (M_k, 3) base_link
     guess: F64  # (4, 4) the true pose (map frame) perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG
     T_true: F64  # (4, 4) in the map frame of the evaluation (`to_map`)
     T_global: F64  # (4, 4) by the global rigid fit alone
+    T_first_k: F64  # (K, 4, 4) true pose of each sweep in the first one's base_link frame
+
+    @property
+    def points(self) -> F64:
+        """The query's own sweep (M, 3), base_link: the single-sweep L-PC."""
+        return self.sweeps[0]
+
+
+def _sequences(sweeps: list) -> list[list]:
+    """Query sweeps grouped into sequences: a file named <stem>_<k> (k = 1, 2, ...) right after <stem> and its
+    earlier followers continues its sequence (the simulator's stop-and-go stations); any other file starts one."""
+    out: list[list] = []
+    for q in sweeps:
+        stem, _, k = q.path.stem.rpartition("_")
+        head = out[-1][0].path.stem if out else None
+        if out and k.isdigit() and stem == head and int(k) == len(out[-1]) and q.sensor == out[-1][0].sensor:
+            out[-1].append(q)
+        else:
+            out.append([q])
+    return out
 
 
 def lpc_queries(survey, ingest: StageResult, truth_to_map: F64, to_map: TruthToMap) -> Iterator[LpcQuery]:
-    """The survey's query sweeps with a true pose and a known sensor, in order, with the guesses lidar_eval uses
-    (the same random stream), so a benchmark times the same calls."""
+    """The survey's queries (sequences of query sweeps with true poses and a known sensor), in order, with the guesses
+    lidar_eval uses (the same random stream, one draw per query), so a benchmark times the same calls."""
     from pipeline.survey.clouds import default_lidar_sensor, read_las_cloud, read_open3d_cloud
 
     rig, rng = _rig(ingest), np.random.default_rng(0)
-    for q in survey.query_sweeps():
-        sensor = q.sensor or default_lidar_sensor(rig)
-        if q.T_world_base is None or sensor is None or sensor not in rig:
+    for seq in _sequences(survey.query_sweeps()):
+        sensor = seq[0].sensor or default_lidar_sensor(rig)
+        if any(q.T_world_base is None for q in seq) or sensor is None or sensor not in rig:
             continue
-        pts = (read_las_cloud if q.path.suffix.lower() in (".las", ".laz") else read_open3d_cloud)(q.path)
-        pts = pts[np.isfinite(pts).all(1)] @ rig[sensor].T_base_sensor[:3, :3].T + rig[sensor].T_base_sensor[:3, 3]
-        T_global = truth_to_map @ np.asarray(q.T_world_base)
+        M = rig[sensor].T_base_sensor
+        sweeps = []
+        for q in seq:
+            pts = (read_las_cloud if q.path.suffix.lower() in (".las", ".laz") else read_open3d_cloud)(q.path)
+            sweeps.append(pts[np.isfinite(pts).all(1)] @ M[:3, :3].T + M[:3, 3])
+        T0 = np.asarray(seq[0].T_world_base)
+        T_global = truth_to_map @ T0
         T_true = T_global.copy()
-        T_true[:3, 3] = to_map.apply(np.asarray(q.T_world_base)[:3, 3])
-        yield LpcQuery(q.path.name, pts, _perturbed(T_true, rng), T_true, T_global)
+        T_true[:3, 3] = to_map.apply(T0[:3, 3])
+        T_first_k = np.linalg.inv(T0) @ np.array([np.asarray(q.T_world_base) for q in seq])
+        yield LpcQuery(seq[0].path.name, sweeps, _perturbed(T_true, rng), T_true, T_global, T_first_k)
 
 
 def lpc_truth(trajectory: StageResult, truth_trajectory: Trajectory, config: FarmmapConfig
@@ -407,23 +433,53 @@ def lpc_truth(trajectory: StageResult, truth_trajectory: Trajectory, config: Far
 
 def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, truth_to_map: F64,
          to_map: TruthToMap) -> dict[str, object]:
-    """Each query sweep (base_link frame by its mount) localised in the G-PC from its true pose (in the map frame)
-    perturbed by LPC_GUESS_OFFSET_M / LPC_GUESS_YAW_DEG: the guess stands for the GNSS/odometry prior. The true
-    pose's position is carried by `to_map` (the configured frame: the G-PC's own at that place, or the global fit);
-    error_global_mm is against the global fit alone."""
-    from stages.lpc import localize_lpc, pose_error
+    """Each query localised in the G-PC from its true pose (in the map frame) perturbed by LPC_GUESS_OFFSET_M /
+    LPC_GUESS_YAW_DEG: the guess stands for the GNSS/odometry prior. The true pose's position is carried by `to_map`
+    (the configured frame: the G-PC's own at that place, or the global fit); error_global_mm is against the global
+    fit alone.
+
+    A query of several sweeps is the L-PC accumulated as the platform moves (stages.lpc.accumulate_lpc: each sweep tracked in the G-PC):
+    it is localised at 1, 2, 4, ... sweeps and with all of them (seed 001 Fig. 10, the error against the L-PC's
+    length), each step tracking from the first sweep's verified answer, as a robot would. The headline lpc_error_* figures
+    are those of the whole L-PC; lpc_single_* those of the query's own sweep alone."""
+    from stages.lpc import accumulate_lpc, localize_lpc, pose_error
 
     cloud, rows = load_gpc(gpc), []
     for q in lpc_queries(survey, ingest, truth_to_map, to_map):
-        res = localize_lpc(q.points, cloud, q.guess, config.lpc)
-        mm, deg = pose_error(res.T_map_local, q.T_true)
-        rows.append({"file": q.file, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason,
-                     "error_global_mm": pose_error(res.T_map_local, q.T_global)[0]})
-    ok = [r["error_mm"] for r in rows if r["ok"]]
-    out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": len(ok)}
+        acc = accumulate_lpc(q.sweeps, cloud, q.guess, config.lpc)
+        steps = []
+        counts = [1] if acc.T_map_first is None else (  # the query's own sweep did not verify: that is the answer
+            sorted({*(n for n in (2**i for i in range(8)) if n < len(q.sweeps)), len(q.sweeps)}))
+        for n in counts:
+            res = acc.first if n == 1 else localize_lpc(acc.points[: int(acc.counts[:n].sum())], cloud,
+                                                        acc.T_map_first, config.lpc, tracked=True)
+            mm, deg = pose_error(res.T_map_local, q.T_true)
+            last = max(k for k in range(n) if acc.counts[k] > 0)
+            steps.append({"n_sweeps": n, "n_used": int(np.count_nonzero(acc.counts[:n])), "ok": res.ok,
+                          "error_mm": mm, "error_deg": deg, "reason": res.reason,
+                          "length_cm": float(np.linalg.norm(acc.poses[last][:2, 3])) * 100,
+                          "error_global_mm": pose_error(res.T_map_local, q.T_global)[0]})
+        row = {"file": q.file, **steps[-1], "steps": steps}
+        placed = acc.counts > 0
+        if placed.sum() > 1:  # how well the sweeps were placed: each accumulated pose against its true one
+            row["placement_error_max_mm"] = float(np.max(np.linalg.norm(
+                acc.poses[placed, :3, 3] - q.T_first_k[placed, :3, 3], axis=1))) * 1000
+        rows.append(row)
+    out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": sum(r["ok"] for r in rows)}
+    ok = [r for r in rows if r["ok"]]
     if ok:
-        out.update(lpc_error_median_mm=float(np.median(ok)), lpc_error_max_mm=float(np.max(ok)),
-                   lpc_error_median_global_mm=float(np.median([r["error_global_mm"] for r in rows if r["ok"]])))
+        out.update(lpc_error_median_mm=float(np.median([r["error_mm"] for r in ok])),
+                   lpc_error_max_mm=float(np.max([r["error_mm"] for r in ok])),
+                   lpc_error_median_global_mm=float(np.median([r["error_global_mm"] for r in ok])),
+                   lpc_sweeps_median=float(np.median([r["n_sweeps"] for r in ok])),
+                   lpc_length_median_cm=float(np.median([r["length_cm"] for r in ok])))
+    single = [r["steps"][0] for r in rows if r["steps"][0]["ok"]]
+    if single and any(len(r["steps"]) > 1 for r in rows):
+        out.update(lpc_single_error_median_mm=float(np.median([s["error_mm"] for s in single])),
+                   lpc_single_error_max_mm=float(np.max([s["error_mm"] for s in single])))
+    placement = [r["placement_error_max_mm"] for r in rows if "placement_error_max_mm" in r]
+    if placement:
+        out["lpc_placement_error_max_mm"] = float(np.max(placement))
     return out
 
 
@@ -518,5 +574,12 @@ def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, 
         metrics.update({k: v for k, v in lpc.items() if k.startswith("lpc_")})
     with work.writing("lidar_eval", key, config.lpc) as out:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))  # the date's "lidar" block, as camera_eval
+        if gpc is not None and any(len(r["steps"]) > 1 for r in lpc["queries"]):  # type: ignore[index]
+            from stages.lpc import write_growth_figure
+
+            write_growth_figure([[(s["length_cm"], s["error_mm"]) for s in r["steps"] if s["ok"]]
+                                 for r in lpc["queries"]], out / "lpc_growth.png",  # type: ignore[index]
+                                f"{ref.date}: L-PC error against its length ({lpc['n_ok']} of {lpc['n_queries']} "
+                                "queries verified)")
         write_report(out, {**report, "metrics": metrics}, started)
     return work.result("lidar_eval", key)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,3 +76,29 @@ def lpc_growth_curve(
         )
         guess = res.T_map_local if res.ok else initial_guess
     return steps
+
+
+def write_growth_figure(curves: Sequence[Sequence[tuple[float, float]]], path: Path, title: str = "") -> None:
+    """PNG of the localisation error against the L-PC's length (seed 001 Fig. 10): one grey line per query,
+    each a sequence of (length_cm, error_mm), and the median at each step in black."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
+    for c in curves:
+        if c:
+            ax.plot(*np.array(c).T, color="0.7", lw=0.8, marker=".", ms=3)
+    steps = max((len(c) for c in curves), default=0)
+    med = [np.median([c[k] for c in curves if len(c) > k], axis=0) for k in range(steps)]
+    if med:
+        ax.plot(*np.array(med).T, color="k", lw=2, marker="o", label="median")
+        ax.legend()
+    ax.axhline(5.0, color="tab:green", ls="--", lw=1)
+    ax.axhline(13.0, color="tab:red", ls="--", lw=1)
+    ax.set_xlabel("L-PC length (cm)")
+    ax.set_ylabel("localisation error (mm)")
+    ax.set_title(title or "L-PC localisation error against its length")
+    fig.savefig(path, bbox_inches="tight")
+    plt.close(fig)

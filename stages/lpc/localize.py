@@ -130,9 +130,15 @@ def _checks(
 
 
 def localize_lpc(
-    local_points: NDArray[np.float64], gpc: GpcLike, initial_guess: NDArray[np.float64] | None, config: LpcConfig
+    local_points: NDArray[np.float64], gpc: GpcLike, initial_guess: NDArray[np.float64] | None, config: LpcConfig,
+    tracked: bool = False,
 ) -> LpcResult:
-    """T_map_local of an L-PC (M, 3) in its local frame, against the G-PC; initial_guess (4, 4) or None."""
+    """T_map_local of an L-PC (M, 3) in its local frame, against the G-PC; initial_guess (4, 4) or None.
+
+    tracked: the guess is a verified answer for this local frame (the L-PC has grown since), so the ICP starts from
+    it alone, without keypoints and RANSAC; verification and the gate are the same."""
+    if tracked and initial_guess is None:
+        raise InputError("localize_lpc: tracked=True needs the previous answer as initial_guess")
     t0 = time.perf_counter()
     pts = np.asarray(local_points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 10:
@@ -156,18 +162,24 @@ def localize_lpc(
     if len(idx) < 10:
         return LpcResult(False, guess if guess is not None else identity, 0.0, math.inf, "no G-PC points around the guess")
     target = cloud(gpc.points[idx], gpc.normals[idx])
-    local_f = features(local, config)
-    if guess is None:
-        target_f = features(target, config)
-    else:  # only map keypoints the gated matching can reach: within the gate of a guessed L-PC keypoint
-        near = np.asarray(local_f[0].points) @ guess[:3, :3].T + guess[:3, 3]
-        target_f = features(target, config, near, config.gate_radius_m)
     candidates: list[NDArray[np.float64]] = []
-    if guess is None:
-        candidates.append(global_ransac(local_f, target_f, config))
+    n_keypoints = [0, 0]
+    if tracked:
+        assert guess is not None
+        candidates.append(guess)
     else:
-        gated = gated_ransac(local_f, target_f, guess, config)
-        candidates.extend([guess] if gated is None else [gated, guess])
+        local_f = features(local, config)
+        if guess is None:
+            target_f = features(target, config)
+        else:  # only map keypoints the gated matching can reach: within the gate of a guessed L-PC keypoint
+            near = np.asarray(local_f[0].points) @ guess[:3, :3].T + guess[:3, 3]
+            target_f = features(target, config, near, config.gate_radius_m)
+        n_keypoints = [len(local_f[0].points), len(target_f[0].points)]
+        if guess is None:
+            candidates.append(global_ransac(local_f, target_f, config))
+        else:
+            gated = gated_ransac(local_f, target_f, guess, config)
+            candidates.extend([guess] if gated is None else [gated, guess])
     t1 = time.perf_counter()
     tree = cKDTree(gpc.points[idx])
     best: tuple[tuple[float, float], NDArray[np.float64], float, float, float, int, list[str]] | None = None
@@ -190,7 +202,8 @@ def localize_lpc(
         "n_local_in_range": int(len(pts)),
         "n_local_down": int(len(local_xyz)),
         "n_map": int(len(idx)),
-        "n_keypoints": [len(local_f[0].points), len(target_f[0].points)],
+        "n_keypoints": n_keypoints,
+        "tracked": tracked,
         "n_candidates": len(candidates),
         "used_guess": guess is not None,
         "n_structure": n_s,

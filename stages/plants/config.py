@@ -80,11 +80,19 @@ class PlantsConfig(BaseModel):
         "one connected group; touching plants end up in one group and are split afterwards.",
     )
     cluster_min_samples: int = Field(5, ge=1, description="DBSCAN min_samples: core points need this many neighbours.")
+    merge_spacing_fraction: float = Field(
+        0.5,
+        ge=0,
+        lt=1,
+        description="Detected plants closer than this fraction of the median nearest-neighbour distance are one "
+        "plant (a lobe split off a large one); 0: only plants whose circles hold each other's centre are merged.",
+    )
     min_plant_points: int = Field(
-        8,
+        7,
         ge=1,
         description="Groups (and final plants) with fewer points above the detection threshold are dropped (a young "
-        "plant in a thick soil band shows ~10 at a 2.35 cm voxel).",
+        "plant in a thick soil band shows ~10 at a 2.35 cm voxel; on 2018-05-04 a 6 cm tall one, in a soil band "
+        "whose threshold was 5.1 cm, showed 7: missed at 8, and no date gained a false plant at 7).",
     )
     min_plant_radius_m: float = Field(
         0.01,

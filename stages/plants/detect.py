@@ -232,17 +232,26 @@ def _merge_nested(found: list[tuple[NDArray[np.float64], float, NDArray[np.float
                   ) -> tuple[list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], int]:
     """Plants (centre, R, points) whose circles hold each other's centre, merged (closest pair first), and how many
     merges: touching plants meet at their outlines, so neither centre lies inside the other's circle; a lobe of one
-    plant that a noisy footprint or a DBSCAN gap split off does (demo date: a 5 cm plant as two, 4 cm apart)."""
+    plant that a noisy footprint or a DBSCAN gap split off does (demo date: a 5 cm plant as two, 4 cm apart).
+
+    Plants closer than `merge_spacing_fraction` of the median distance from a plant to its nearest neighbour (at
+    least MIN_SPACING_PLANTS plants) are merged too: the plants of a row stand at about one spacing, and a lobe cut
+    off a large plant lies at a fraction of it even when its centre falls just outside the rest's circle (demo
+    2018-06-15: a 22 cm plant as 17 cm + 6 cm, 17.8 cm apart, at a 45 cm spacing)."""
     found = list(found)
     n = 0
+    close = 0.0
+    if config.merge_spacing_fraction > 0 and len(found) >= MIN_SPACING_PLANTS:
+        c0 = np.array([f[0] for f in found])
+        close = config.merge_spacing_fraction * float(np.median(cKDTree(c0).query(c0, k=2)[0][:, 1]))
     while len(found) > 1:
         c = np.array([f[0] for f in found])
         r = np.array([f[1] for f in found])
-        pairs = cKDTree(c).query_pairs(float(r.max()), output_type="ndarray")  # only plants within reach of another
+        pairs = cKDTree(c).query_pairs(max(float(r.max()), close), output_type="ndarray")  # within reach of another
         if not len(pairs):
             break
         d = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1)
-        nested = d < np.maximum(r[pairs[:, 0]], r[pairs[:, 1]])
+        nested = (d < np.maximum(r[pairs[:, 0]], r[pairs[:, 1]])) | (d < close)
         if not nested.any():
             break
         i, j = (int(v) for v in sorted(pairs[int(np.argmin(np.where(nested, d, np.inf)))]))
@@ -266,6 +275,7 @@ def _outside_neighbours(
 
 
 MIN_SOIL_POINTS = 20  # a soil cell's quantiles need this many points
+MIN_SPACING_PLANTS = 5  # the spacing rule of _merge_nested needs this many plants to take a median
 SLOPE_STEP_M = 0.1  # ground slope at a plant: central differences of the ground model this far apart
 
 

@@ -181,6 +181,13 @@ class SimulateConfig(BaseModel):
     station_spacing_m: float = Field(2.0, gt=0.2, description="Stations along the path every this many metres (seed 000 Fig. 10).")
     query_lateral_sigma_m: float = Field(0.06, ge=0, description="1-sigma lateral offset of a query pose from the path.")
     query_yaw_sigma_deg: float = Field(3.0, ge=0, description="1-sigma yaw offset of a query pose from the path.")
+    query_sequence_sweeps: int = Field(
+        8, ge=1,
+        description="Lidar sweeps per station: the query pose's own, then one after each query_sequence_step_m "
+        "forward along the query heading (stop and go: each sweep is taken standing), so the L-PC can be "
+        "accumulated as the platform moves (seed 001 §3.3, Fig. 10). Files <station>.pcd, <station>_1.pcd, ...",
+    )
+    query_sequence_step_m: float = Field(0.2, gt=0, description="Distance between the sweeps of a query sequence.")
 
     @field_validator("camera_distortion")
     @classmethod

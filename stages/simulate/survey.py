@@ -43,6 +43,7 @@ from stages.simulate.writer import BagWriter, SurveyWriter, VideoWriter, cloud_m
 Progress = Callable[[str, int, int], None]
 LIDAR_BLOCK_S = 5.0  # seconds of lidar per task
 FRAMES_PER_TASK = 8
+QUERY_SEQUENCE_DT_S = 1.0  # a query sequence's sweeps are this far apart in time (stop and go)
 VIDEO, BAG, NMEA = "camera/front.mp4", "lidar/sensors.bag", "gnss/receiver.nmea"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -113,6 +114,10 @@ class Context:
         rng = stream(self.cfg.seed, "query-sweep", self.key, index)
         return png.tobytes(), pcd_bytes(self.spin.static_sweep(p, R, rng))
 
+    def query_sweep_task(self, index: int, k: int, p: np.ndarray, R: np.ndarray) -> bytes:
+        """Sweep k >= 1 of query `index`'s sequence (its own random stream: sweep 0 stays the query's)."""
+        return pcd_bytes(self.spin.static_sweep(p, R, stream(self.cfg.seed, "query-sequence", self.key, index, k)))
+
 
 _CTX: Context | None = None
 
@@ -181,6 +186,22 @@ def query_poses(ctx: Context) -> list[tuple[str, float, np.ndarray, np.ndarray]]
     return out
 
 
+def query_sequence(ctx: Context, query: tuple[str, float, np.ndarray, np.ndarray]
+                   ) -> list[tuple[str, float, np.ndarray, np.ndarray]]:
+    """The sweeps k = 1 .. query_sequence_sweeps - 1 after a query (name, t, position, R): (f"{name}_{k}", t, position,
+    R), k query_sequence_step_m steps forward along the query's heading, standing on the terrain (stop and go)."""
+    name, t, p, R = query
+    yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+    head = np.array([np.cos(yaw), np.sin(yaw)])
+    out = []
+    for k in range(1, ctx.cfg.query_sequence_sweeps):
+        x, y = p[:2] + head * k * ctx.cfg.query_sequence_step_m
+        z, pitch, roll = attitude_on_terrain(ctx.scene.terrain, np.array([x]), np.array([y]), np.array([yaw]))
+        out.append((f"{name}_{k}", t + k * QUERY_SEQUENCE_DT_S, np.array([x, y, z[0]]),
+                    rot_ypr(np.array([[yaw, pitch[0], roll[0]]]))[0]))
+    return out
+
+
 def simulate_survey(field: FieldConfig, config: SimulateConfig, date: dt.date, out_root: Path,
                     progress: Progress | None = None) -> Path:
     """Simulate one date into <out_root>/<field>/<date>/ and return that folder."""
@@ -200,12 +221,14 @@ def simulate_survey(field: FieldConfig, config: SimulateConfig, date: dt.date, o
         log = nmea_log(config, ctx.traj, ctx.mounts["gnss"], frame, ctx.start_utc, ctx.key)
         w.text(NMEA, log.text)
         queries = query_poses(ctx)
-        texts.write_ground_truth(w, ctx, queries)
+        sequences = [query_sequence(ctx, q) for q in queries]
+        texts.write_ground_truth(w, ctx, queries, sequences)
         report("setup", 1, 1)
         n_frames = len(ctx.frame_t)
         cam = [("camera", k, min(k + FRAMES_PER_TASK, n_frames)) for k in range(0, n_frames, FRAMES_PER_TASK)]
         lid = [("lidar", b) for b in range(int(np.ceil(ctx.traj.duration / LIDAR_BLOCK_S)))]
         qry = [("query", i, p, R) for i, (_, _, p, R) in enumerate(queries)]
+        qry += [("query_sweep", i, k + 1, p, R) for i, seq in enumerate(sequences) for k, (_, _, p, R) in enumerate(seq)]
         tasks = _interleave(cam, lid) + qry
         video = VideoWriter(w.path(VIDEO), config.camera_fps, config.image_width, config.image_height,
                             config.video_codec, config.video_crf)
@@ -221,16 +244,19 @@ def simulate_survey(field: FieldConfig, config: SimulateConfig, date: dt.date, o
             elif kind == "lidar":
                 for topic, ns, data in result:
                     bag.write(topic, ns, data)
-            else:
+            elif kind == "query":
                 name = queries[task[1]][0]
                 w.binary(f"queries/images/{name}.png", result[0])
                 w.binary(f"queries/sweeps/{name}.pcd", result[1])
+            else:
+                w.binary(f"queries/sweeps/{sequences[task[1]][task[2] - 1][0]}.pcd", result)
+            kind = "query" if kind == "query_sweep" else kind
             done[kind] += 1
             report(kind, done[kind], totals[kind])
         video.close()
         bag.close()
         w.csv("camera/front.csv", "frame,t", [np.arange(n_frames), ctx.frame_t + t_ep], ["%d", "%.6f"])
-        texts.write_query_lists(w, ctx, queries)
+        texts.write_query_lists(w, ctx, queries, sequences)
     except BaseException:
         w.abort()
         raise

@@ -56,8 +56,10 @@ def write_static(w: SurveyWriter, ctx: Context) -> None:
            f"distortion_coefficients: [{', '.join(repr(float(v)) for v in cfg.camera_distortion)}]\n")
 
 
-def write_ground_truth(w: SurveyWriter, ctx: Context, queries: list[tuple[str, float, F64, F64]]) -> None:
-    """ground_truth/: trajectory, plants, stations, queries (evaluation only)."""
+def write_ground_truth(w: SurveyWriter, ctx: Context, queries: list[tuple[str, float, F64, F64]],
+                       sequences: list[list[tuple[str, float, F64, F64]]] | None = None) -> None:
+    """ground_truth/: trajectory, plants, stations, queries (evaluation only); the true pose of every sweep of
+    each query's sequence (sequences[i] for queries[i]) too."""
     tr = ctx.traj
     q = quat_wxyz(rot_ypr(tr.ypr))
     w.csv("ground_truth/trajectory.csv", "t,x,y,z,qw,qx,qy,qz",
@@ -72,20 +74,28 @@ def write_ground_truth(w: SurveyWriter, ctx: Context, queries: list[tuple[str, f
           [[s.name for s in st], [s.x for s in st], [s.y for s in st], [s.heading_deg for s in st]],
           ["%s", "%.4f", "%.4f", "%.3f"])
     files, pos, rots = [], [], []
-    for name, _, p, R in queries:
+    for i, (name, _, p, R) in enumerate(queries):
         for f in (f"images/{name}.png", f"sweeps/{name}.pcd"):
             files.append(f)
             pos.append(p)
             rots.append(R)
+        for name_k, _, p_k, R_k in (sequences[i] if sequences else []):
+            files.append(f"sweeps/{name_k}.pcd")
+            pos.append(p_k)
+            rots.append(R_k)
     qq = quat_wxyz(np.array(rots).reshape(-1, 3, 3))
     pp = np.array(pos).reshape(-1, 3)
     w.csv("ground_truth/queries.csv", "file,x,y,z,qw,qx,qy,qz", [files, *pp.T, *qq.T],
           ["%s"] + ["%.5f"] * 3 + ["%.8f"] * 4)
 
 
-def write_query_lists(w: SurveyWriter, ctx: Context, queries: list[tuple[str, float, F64, F64]]) -> None:
-    """queries/images.csv (t,file) and queries/sweeps.csv (t,file,sensor)."""
+def write_query_lists(w: SurveyWriter, ctx: Context, queries: list[tuple[str, float, F64, F64]],
+                      sequences: list[list[tuple[str, float, F64, F64]]] | None = None) -> None:
+    """queries/images.csv (t,file) and queries/sweeps.csv (t,file,sensor): each query's sweep followed by the rest
+    of its sequence (sequences[i] for queries[i])."""
     t = [ctx.epoch0 + q[1] for q in queries]
     w.csv("queries/images.csv", "t,file", [t, [f"images/{q[0]}.png" for q in queries]], ["%.6f", "%s"])
-    w.csv("queries/sweeps.csv", "t,file,sensor", [t, [f"sweeps/{q[0]}.pcd" for q in queries],
-                                                  ["lidar_top"] * len(queries)], ["%.6f", "%s", "%s"])
+    sweeps = [s for i, q in enumerate(queries) for s in [q, *(sequences[i] if sequences else [])]]
+    w.csv("queries/sweeps.csv", "t,file,sensor", [[ctx.epoch0 + s[1] for s in sweeps],
+                                                  [f"sweeps/{s[0]}.pcd" for s in sweeps],
+                                                  ["lidar_top"] * len(sweeps)], ["%.6f", "%s", "%s"])

@@ -15,20 +15,14 @@ import farm_field as ff
 import numpy as np
 import pytest
 
+from lpc_pose import level_pose as _pose
+
 from pipeline.errors import InputError
 from stages.gpc import Gpc
 from stages.lpc import LpcConfig, localize_lpc, lpc_growth_curve, pose_error
 
 ALONG = np.array([math.cos(math.radians(ff.YAW_DEG)), math.sin(math.radians(ff.YAW_DEG)), 0.0])
 ACROSS = np.array([-ALONG[1], ALONG[0], 0.0])
-
-
-def _pose(yaw_deg: float, t: np.ndarray) -> np.ndarray:
-    a = math.radians(yaw_deg)
-    T = np.eye(4)
-    T[:3, :3] = [[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]]
-    T[:3, 3] = t
-    return T
 
 
 @lru_cache(maxsize=2)

@@ -155,6 +155,27 @@ def test_a_split_off_lobe_is_merged_back_and_touching_plants_are_not() -> None:
     assert n == 0 and len(kept) == 2
 
 
+def test_a_lobe_cut_off_a_large_plant_is_merged_at_a_fraction_of_the_row_spacing() -> None:
+    """2018-06-15: a 22 cm plant came out as 17 cm + 6 cm parts 17.8 cm apart (the lobe's centre just outside the
+    rest's circle), at a 45 cm spacing; plants of the row that touch (radius 23 cm, 45 cm apart) stay apart."""
+    from stages.plants.detect import _measure, _merge_nested
+
+    rng = np.random.default_rng(5)
+    config = PlantsConfig()
+
+    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
+        return c, r, p
+    row = [plant(_disc(rng, 0.45 * k, 0.0, 0.23)) for k in range(6)]  # touching: outlines overlap by 1 cm
+    lobed = [*row, plant(_disc(rng, 0.45 * 6, 0.0, 0.17)), plant(_disc(rng, 0.45 * 6 + 0.178, 0.0, 0.06, 80))]
+    merged, n = _merge_nested(lobed, config)
+    assert n == 1 and len(merged) == 7 and len(merged[-1][2]) == 380
+    kept, n = _merge_nested(lobed, config.model_copy(update={"merge_spacing_fraction": 0.0}))
+    assert n == 0 and len(kept) == 8  # the rule of nested circles alone keeps the lobe apart
+    kept, n = _merge_nested(row, config)
+    assert n == 0 and len(kept) == 6
+
+
 def test_balanced_centres_need_the_path_on_both_sides_and_an_evenly_seen_row() -> None:
     """centre_method 'balanced' takes the centroid only where the surveyed path passes on both sides of a plant and
     its row is not seen clearly more from one side; a lane on one side, no path, or a row whose plants show only

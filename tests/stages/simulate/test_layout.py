@@ -139,6 +139,26 @@ def test_queries(survey: Path) -> None:
     assert [float(h) for h in stations["heading_deg"]] == [0.0, 0.0]  # the first lane runs east
 
 
+def test_query_sequences_creep_forward(survey: Path) -> None:
+    """Each station's query sweep is followed by query_sequence_sweeps - 1 more, query_sequence_step_m apart along
+    its heading (stop and go), listed after it in time order with their true poses."""
+    cfg = short_config()
+    sweeps = table(survey / "queries" / "sweeps.csv")
+    truth = table(survey / "ground_truth" / "queries.csv")
+    pose = {f: np.array([float(truth[c][i]) for c in ("x", "y", "z", "qw", "qz")]) for i, f in enumerate(truth["file"])}
+    for name in ("S01", "S02"):
+        files = [f"sweeps/{name}.pcd"] + [f"sweeps/{name}_{k}.pcd" for k in range(1, cfg.query_sequence_sweeps)]
+        first = sweeps["file"].index(files[0])
+        assert sweeps["file"][first:first + len(files)] == files
+        t = [float(v) for v in sweeps["t"][first:first + len(files)]]
+        assert all(b > a for a, b in zip(t, t[1:]))
+        p = np.array([pose[f] for f in files])
+        yaw = 2 * np.arctan2(p[0, 4], p[0, 3])
+        steps = np.diff(p[:, :2], axis=0)
+        assert np.allclose(np.linalg.norm(steps, axis=1), cfg.query_sequence_step_m, atol=1e-4)
+        assert np.allclose(steps @ [np.cos(yaw), np.sin(yaw)], cfg.query_sequence_step_m, atol=1e-3)
+
+
 def test_validates_with_no_problems(season: list[Path]) -> None:
     from pipeline.survey import validate_survey as validate
     for folder in season:
