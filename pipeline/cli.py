@@ -188,8 +188,11 @@ def map_(date: Annotated[str, typer.Option(help="Survey date YYYY-MM-DD.")],
     for name, (passed, meta) in checks.items():
         mark = "[green]passed[/green]" if passed else "[red]FAILED[/red]"
         console.print(f"check {name}: {mark} {meta.get('failures', '')}")
-    if not all(passed for passed, _ in checks.values()):
-        err_console.print("[red]blocking checks failed[/red]: this map must not be published")
+    failed = [name for name, (passed, _) in checks.items() if not passed]
+    if failed:  # the lidar check blocks nothing downstream (a version takes the lidar map with its figures)
+        why = ("this map must not be published" if any(n != "lidar_accuracy" for n in failed)
+               else "the lidar map misses its thresholds (the version holds it with these figures)")
+        err_console.print(f"[red]blocking checks failed[/red] ({', '.join(failed)}): {why}")
         if strict:
             raise typer.Exit(3)
 

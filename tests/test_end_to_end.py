@@ -6,6 +6,7 @@ The season is built once per session (tests/support/demo_season.py); each test r
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -39,6 +40,9 @@ def test_map_demo_date_from_nothing(demo_season: DemoSeason):
     assert reports["camera_eval"]["cells"]["0.6"]["queries"] >= 1  # camera_eval: the stations of a 20 s survey
     # the checks passed, so the date was published as the season's first version
     assert "check camera_accuracy: passed" in run.stdout
+    # a 20 s survey sees a quarter of the plants: the lidar check fails on them, and blocks nothing downstream
+    assert re.search(r"check lidar_accuracy: FAILED plant_f1 0\.\d+ < 0\.995", " ".join(run.stdout.split()))
+    assert "the lidar map misses its thresholds" in " ".join(run.stderr.split())
     first = load_map(demo_season.store, "demo", "v0001")
     assert first.dates == [FIRST] and first.parent is None
     # --lidar builds the lidar map before publishing, so the version holds it (the refreshed dates' do not)

@@ -20,7 +20,7 @@ from pipeline.steps import (
     trajectory_step,
     validate_step,
 )
-from pipeline.checks import camera_failures
+from pipeline.checks import camera_failures, lidar_failures
 from pipeline.steps.camera import sfm_pending_tiles
 from pipeline.steps.lidar import built_lidar
 from workflows.metadata import report_metadata
@@ -173,8 +173,20 @@ def map_version(context: dg.AssetExecutionContext, farmmap: FarmmapResource, sur
     return name
 
 
+@dg.asset_check(asset=lidar_eval, blocking=True, partitions_def=surveys,
+                description="Plant detection, plant geometry and L-PC localisation meet their thresholds (issue 4). "
+                            "Nothing is downstream of lidar_eval in a run: a version still takes the lidar map, with "
+                            "these figures in its metrics; `farmmap map --strict` exits 3 on a failure.")
+def lidar_accuracy(context: dg.AssetCheckExecutionContext, farmmap: FarmmapResource,
+                   lidar_eval: StageResult | None) -> dg.AssetCheckResult:
+    if lidar_eval is None:
+        return dg.AssetCheckResult(passed=True, metadata={"skipped": "nothing to evaluate"})
+    failures = lidar_failures(lidar_eval.report()["metrics"], farmmap.config().evaluate)
+    return dg.AssetCheckResult(passed=not failures, metadata={"failures": "; ".join(failures) or "none"})
+
+
 camera_assets = [keyframes, camera_sfm, mesh_grid, camera_eval]
 GRAPH_ASSETS = {"camera_sfm"}  # assets made of several ops (the CLI counts their steps)
 lidar_assets = [lidar_trajectory, gpc, plants, lidar_eval]
 survey_assets = [survey_validated, survey_ingested, *camera_assets, *lidar_assets, map_version]
-survey_checks = [camera_accuracy]
+survey_checks = [camera_accuracy, lidar_accuracy]

@@ -43,6 +43,9 @@ from pipeline.types import Rig, SensorMount, Trajectory
 F64 = NDArray[np.float64]
 DEFAULT_MATCH_RADIUS_M = 0.1  # PlantsConfig has no match radius (checked): evaluation uses this one
 LPC_GUESS_OFFSET_M, LPC_GUESS_YAW_DEG = 0.3, 3.0  # perturbation of the true pose standing for a GNSS/odometry guess
+# errors of the odometry that places a query sequence's sweeps (standing for the platform's own calibrated
+# short-range odometry: 0.2 % of the distance, 0.02 deg of heading per 20 cm step)
+LPC_ODOMETRY_SCALE_SIGMA, LPC_ODOMETRY_YAW_SIGMA_DEG = 0.002, 0.02
 TRAJECTORY_HEADER = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"]
 MIN_AREA_SPREAD_M = 1.0  # evaluation: a path this wide (2 sigma across its main axis) fixes a 3-D rigid fit
 
@@ -431,6 +434,22 @@ def lpc_truth(trajectory: StageResult, truth_trajectory: Trajectory, config: Far
     return A, Similarity(1.0, A[:3, :3], A[:3, 3]), traj
 
 
+def _odometry(T_first_k: F64, rng: np.random.Generator) -> F64:
+    """The platform's odometry over a query sequence (K, 4, 4): the true steps between its sweeps with the errors of
+    LPC_ODOMETRY_SCALE_SIGMA (one scale per sequence) and LPC_ODOMETRY_YAW_SIGMA_DEG (a heading random walk per
+    step), as a robot's own short-range odometry would give them."""
+    scale = 1.0 + rng.normal(0.0, LPC_ODOMETRY_SCALE_SIGMA)
+    out = np.empty_like(T_first_k)
+    out[0] = np.eye(4)
+    for k in range(1, len(T_first_k)):
+        step = np.linalg.inv(T_first_k[k - 1]) @ T_first_k[k]
+        a = np.deg2rad(rng.normal(0.0, LPC_ODOMETRY_YAW_SIGMA_DEG))
+        turn = np.array([[np.cos(a), -np.sin(a), 0, 0], [np.sin(a), np.cos(a), 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+        step[:3, 3] *= scale
+        out[k] = out[k - 1] @ step @ turn
+    return out
+
+
 def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, truth_to_map: F64,
          to_map: TruthToMap) -> dict[str, object]:
     """Each query localised in the G-PC from its true pose (in the map frame) perturbed by LPC_GUESS_OFFSET_M /
@@ -438,34 +457,34 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     (the configured frame: the G-PC's own at that place, or the global fit); error_global_mm is against the global
     fit alone.
 
-    A query of several sweeps is the L-PC accumulated as the platform moves (stages.lpc.accumulate_lpc: each sweep tracked in the G-PC):
-    it is localised at 1, 2, 4, ... sweeps and with all of them (seed 001 Fig. 10, the error against the L-PC's
-    length), each step tracking from the first sweep's verified answer, as a robot would. The headline lpc_error_* figures
-    are those of the whole L-PC; lpc_single_* those of the query's own sweep alone."""
+    A query of several sweeps is the L-PC accumulated as the platform moves (stages.lpc.accumulate_lpc), its sweeps
+    placed by the platform's odometry (`_odometry`: the true motion with a short-range odometry's errors, as the
+    guess stands for GNSS). It is localised at 1, 2, 4, ... sweeps and with all of them (seed 001 Fig. 10, the
+    error against the L-PC's length): the first from the guess, each later one from the last verified answer
+    (ICP alone, as a tracking robot). The headline lpc_error_* figures are those of the whole L-PC; lpc_single_*
+    those of the query's own sweep."""
     from stages.lpc import accumulate_lpc, localize_lpc, pose_error
 
-    cloud, rows = load_gpc(gpc), []
+    cloud, rows, odo_rng = load_gpc(gpc), [], np.random.default_rng(1)
     for q in lpc_queries(survey, ingest, truth_to_map, to_map):
-        acc = accumulate_lpc(q.sweeps, cloud, q.guess, config.lpc)
-        steps = []
-        counts = [1] if acc.T_map_first is None else (  # the query's own sweep did not verify: that is the answer
-            sorted({*(n for n in (2**i for i in range(8)) if n < len(q.sweeps)), len(q.sweeps)}))
-        for n in counts:
-            res = acc.first if n == 1 else localize_lpc(acc.points[: int(acc.counts[:n].sum())], cloud,
-                                                        acc.T_map_first, config.lpc, tracked=True)
+        odometry = _odometry(q.T_first_k, odo_rng)
+        acc = accumulate_lpc(q.sweeps, odometry)
+        steps, guess, tracked = [], q.guess, False
+        for n in sorted({*(n for n in (2**i for i in range(8)) if n < len(q.sweeps)), len(q.sweeps)}):
+            res = localize_lpc(acc.first(n), cloud, guess, config.lpc, tracked=tracked)
             mm, deg = pose_error(res.T_map_local, q.T_true)
-            last = max(k for k in range(n) if acc.counts[k] > 0)
-            steps.append({"n_sweeps": n, "n_used": int(np.count_nonzero(acc.counts[:n])), "ok": res.ok,
-                          "error_mm": mm, "error_deg": deg, "reason": res.reason,
-                          "length_cm": float(np.linalg.norm(acc.poses[last][:2, 3])) * 100,
+            steps.append({"n_sweeps": n, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason,
+                          "length_cm": float(np.linalg.norm(acc.poses[n - 1][:2, 3])) * 100,
                           "error_global_mm": pose_error(res.T_map_local, q.T_global)[0]})
+            if res.ok:
+                guess, tracked = res.T_map_local, True
         row = {"file": q.file, **steps[-1], "steps": steps}
-        placed = acc.counts > 0
-        if placed.sum() > 1:  # how well the sweeps were placed: each accumulated pose against its true one
-            row["placement_error_max_mm"] = float(np.max(np.linalg.norm(
-                acc.poses[placed, :3, 3] - q.T_first_k[placed, :3, 3], axis=1))) * 1000
+        if len(q.sweeps) > 1:  # the odometry's error at the last sweep
+            row["odometry_error_mm"] = float(np.linalg.norm(odometry[-1][:3, 3] - q.T_first_k[-1][:3, 3])) * 1000
         rows.append(row)
-    out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": sum(r["ok"] for r in rows)}
+    out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": sum(r["ok"] for r in rows),
+                              "odometry": {"scale_sigma": LPC_ODOMETRY_SCALE_SIGMA,
+                                           "yaw_sigma_deg_per_sweep": LPC_ODOMETRY_YAW_SIGMA_DEG}}
     ok = [r for r in rows if r["ok"]]
     if ok:
         out.update(lpc_error_median_mm=float(np.median([r["error_mm"] for r in ok])),
@@ -477,9 +496,6 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     if single and any(len(r["steps"]) > 1 for r in rows):
         out.update(lpc_single_error_median_mm=float(np.median([s["error_mm"] for s in single])),
                    lpc_single_error_max_mm=float(np.max([s["error_mm"] for s in single])))
-    placement = [r["placement_error_max_mm"] for r in rows if "placement_error_max_mm" in r]
-    if placement:
-        out["lpc_placement_error_max_mm"] = float(np.max(placement))
     return out
 
 

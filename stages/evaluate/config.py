@@ -17,6 +17,12 @@ class EvaluateConfig(BaseModel):
     )
     max_rmse_cm_30: float = Field(5.0, gt=0, description="Largest Eq. (1) RMSE at 30 cm cells, cm.")
     min_registered_fraction: float = Field(0.95, ge=0, le=1, description="Least fraction of keyframes the SfM registers.")
+    min_plant_f1: float = Field(0.995, ge=0, le=1, description="Lidar map: least plant detection F1 (issue 4).")
+    max_centre_error_cm: float = Field(1.0, gt=0, description="Lidar map: largest median plant centre error, cm.")
+    max_radius_error_cm: float = Field(2.0, gt=0, description="Lidar map: largest median plant radius error, cm.")
+    max_height_error_cm: float = Field(2.0, gt=0, description="Lidar map: largest median plant height error, cm.")
+    max_lpc_error_median_mm: float = Field(5.0, gt=0, description="Lidar map: largest median L-PC error, mm.")
+    max_lpc_error_max_mm: float = Field(13.0, gt=0, description="Lidar map: largest L-PC error of a query, mm.")
     query_frame: Literal["local", "global"] = Field(
         "local", description="How a query's true position is carried into the map frame for Table IV. global: the one "
         "similarity fitted over all keyframes, so the map's own bending (keyframe_rmse_cm, map accuracy) counts as "

@@ -2,8 +2,8 @@
 
 Each sweep is an independent lidar pass over the field (its own sampling and noise, plants swayed by a breeze),
 cut to the swath around the platform and seen from its own pose: 20 cm steps along the row with a small turn, as a
-robot creeping past a station. Each sweep is tracked in the G-PC; the accumulated L-PC is localised in its first
-sweep's frame.
+robot creeping past a station. The sweeps are placed by the platform's odometry and the L-PC is localised in its
+first sweep's frame.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from functools import lru_cache
 import farm_field as ff
 import numpy as np
 import pytest
-
 from lpc_pose import level_pose as _pose
 
 from pipeline.errors import InputError
@@ -34,42 +33,48 @@ def _sequence(n: int) -> tuple[list[np.ndarray], np.ndarray]:
         u = 1.5 + 0.2 * k
         T = _pose(ff.YAW_DEG + 0.5 * k, np.r_[ff.to_enu(np.array([[u, 1.0]]))[0], ff.SENSOR_HEIGHT])
         uv = ff.to_uv(p.points[:, :2])
-        keep = (np.abs(uv[:, 0] - u) < 1.25) & (uv[:, 1] > -0.5) & (uv[:, 1] < 2.5) & (p.kind != ff.OUTLIER)
+        keep = (np.abs(uv[:, 0] - u) < 0.6) & (uv[:, 1] > -0.5) & (uv[:, 1] < 2.5) & (p.kind != ff.OUTLIER)
         Ti = np.linalg.inv(T)
         sweeps.append(p.points[keep] @ Ti[:3, :3].T + Ti[:3, 3])
         poses.append(T)
     return sweeps, np.array(poses)
 
 
-def test_the_accumulated_lpc_is_placed_and_localised_from_its_first_sweep(gpc: Gpc) -> None:
-    sweeps, T = _sequence(4)
-    guess = T[0] @ _pose(3.0, np.array([0.15, -0.2, 0.0]))
-    acc = accumulate_lpc(sweeps, gpc, guess, LpcConfig())
-    true = np.linalg.inv(T[0]) @ T
-    err_mm = np.linalg.norm(acc.poses[:, :3, 3] - true[:, :3, 3], axis=1) * 1000
-    print(f"\nplacement error (mm): {np.round(err_mm, 2).tolist()}")
-    assert acc.T_map_first is not None and np.allclose(acc.poses[0], np.eye(4))
-    assert err_mm.max() < 5.0  # 60 cm of creeping, 200 mm a step
-    assert acc.counts.tolist() == [len(s) for s in sweeps] and len(acc.points) == int(acc.counts.sum())
-    res = localize_lpc(acc.points, gpc, acc.T_map_first, LpcConfig(), tracked=True)
-    mm, deg = pose_error(res.T_map_local, T[0])
-    print(f"accumulated L-PC: ok {res.ok}, {mm:.2f} mm, {deg:.3f} deg")
-    assert res.ok and res.report["tracked"] and mm <= 5.0
-
-
-def test_a_sweep_that_does_not_verify_is_left_out(gpc: Gpc) -> None:
-    """A sweep of another place (the rows 3 m on) cannot be tracked from the prediction: left out, counted 0."""
+def test_the_sweeps_are_placed_in_the_first_ones_frame_by_the_odometry() -> None:
     sweeps, T = _sequence(3)
-    far = sweeps[1] + np.array([3.0, 0.0, 0.0])
-    acc = accumulate_lpc([sweeps[0], far, sweeps[2]], gpc, T[0], LpcConfig())
-    assert acc.counts[1] == 0 and np.isnan(acc.poses[1]).all()
-    assert acc.counts[0] == len(sweeps[0])
+    odometry = _pose(40.0, np.array([5.0, -2.0, 0.3])) @ T  # any odometry origin: only the relative motion counts
+    acc = accumulate_lpc(sweeps, odometry)
+    assert np.allclose(acc.poses, np.linalg.inv(T[0]) @ T)
+    assert acc.counts.tolist() == [len(s) for s in sweeps] and len(acc.points) == int(acc.counts.sum())
+    world = acc.points @ T[0, :3, :3].T + T[0, :3, 3]  # the L-PC at the first pose is the sweeps in the world
+    expect = np.concatenate([s @ T[k, :3, :3].T + T[k, :3, 3] for k, s in enumerate(sweeps)])
+    assert np.allclose(world, expect)
+    assert len(acc.first(2)) == len(sweeps[0]) + len(sweeps[1])
 
 
-def test_accumulate_bad_sweeps_are_clear_errors(gpc: Gpc) -> None:
+def test_the_accumulated_lpc_localises_its_first_sweep(gpc: Gpc) -> None:
+    """Short swaths (1.2 m of row each): the L-PC of six sweeps, 1 m of creeping, is localised within the seed's
+    figures from a guess 25 cm and 3 deg off, its heading better than one sweep's."""
+    sweeps, T = _sequence(6)
+    guess = T[0] @ _pose(3.0, np.array([0.15, -0.2, 0.0]))
+    turn = []
+    for n in (1, 6):
+        res = localize_lpc(accumulate_lpc(sweeps[:n], T[:n]).points, gpc, guess, LpcConfig())
+        mm, deg = pose_error(res.T_map_local, T[0])
+        turn.append(deg)
+        print(f"\n{n} sweeps: ok {res.ok}, {mm:.2f} mm, {deg:.3f} deg")
+        assert res.ok and mm <= 13.0
+    assert turn[1] < turn[0] / 2  # a 1.2 m swath fixes the heading poorly, 2.2 m well: measured 0.31 -> 0.07 deg
+    tracked = localize_lpc(accumulate_lpc(sweeps, T).points, gpc, guess, LpcConfig(), tracked=True)
+    assert tracked.report["tracked"] and tracked.report["n_keypoints"] == [0, 0]
+
+
+def test_accumulate_bad_input_is_a_clear_error(gpc: Gpc) -> None:
     with pytest.raises(InputError, match="no sweeps"):
-        accumulate_lpc([], gpc, None, LpcConfig())
+        accumulate_lpc([], np.zeros((0, 4, 4)))
+    with pytest.raises(InputError, match=r"2 sweeps need \(2, 4, 4\) finite odometry poses"):
+        accumulate_lpc([np.zeros((20, 3))] * 2, np.eye(4)[None])
     with pytest.raises(InputError, match=r"sweep 1: expected \(M, 3\)"):
-        accumulate_lpc([np.zeros((20, 3)), np.zeros((20, 2))], gpc, None, LpcConfig())
+        accumulate_lpc([np.zeros((20, 3)), np.zeros((20, 2))], np.stack([np.eye(4)] * 2))
     with pytest.raises(InputError, match="tracked=True needs"):
         localize_lpc(np.zeros((20, 3)), gpc, None, LpcConfig(), tracked=True)
