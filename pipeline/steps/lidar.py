@@ -461,7 +461,8 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     placed by the platform's odometry (`_odometry`: the true motion with a short-range odometry's errors, as the
     guess stands for GNSS). It is localised at 1, 2, 4, ... sweeps and with all of them (seed 001 Fig. 10, the
     error against the L-PC's length): the first from the guess, each later one from the last verified answer
-    (ICP alone, as a tracking robot). The headline lpc_error_* figures are those of the whole L-PC; lpc_single_*
+    (ICP alone, as a tracking robot), and from the guess again when that does not verify (2018-05-15 S02: its
+    one sweep, 36 structure points, verified on the ground alone 47 cm off; the L-PC's 125 refuse it). The headline lpc_error_* figures are those of the whole L-PC; lpc_single_*
     those of the query's own sweep."""
     from stages.lpc import accumulate_lpc, localize_lpc, pose_error
 
@@ -472,6 +473,8 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
         steps, guess, tracked = [], q.guess, False
         for n in sorted({*(n for n in (2**i for i in range(8)) if n < len(q.sweeps)), len(q.sweeps)}):
             res = localize_lpc(acc.first(n), cloud, guess, config.lpc, tracked=tracked)
+            if tracked and not res.ok:  # lost (or tracking a wrong answer): from the guess again, keypoints and all
+                res = localize_lpc(acc.first(n), cloud, q.guess, config.lpc)
             mm, deg = pose_error(res.T_map_local, q.T_true)
             steps.append({"n_sweeps": n, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason,
                           "length_cm": float(np.linalg.norm(acc.poses[n - 1][:2, 3])) * 100,
