@@ -39,7 +39,7 @@ from pipeline.runlog import event
 #    trajectory (camera-map anchors), plants (soil model).
 # 3: trajectory (cross-lane loop closures), sfm (the cameras decide up when the GNSS fit tilts them > 5 deg;
 #    merged tiles drop points with large reprojection error or small triangulation angle).
-STAGE_VERSIONS: dict[str, int] = {"sfm": 3, "camera_eval": 2, "trajectory": 4, "gpc": 3, "plants": 4, "lidar_eval": 5}
+STAGE_VERSIONS: dict[str, int] = {"sfm": 3, "camera_eval": 2, "trajectory": 4, "gpc": 3, "plants": 4, "lidar_eval": 6}
 
 
 def stage_key(stage: str, config: BaseModel | dict[str, Any] | None, inputs: dict[str, str]) -> str:

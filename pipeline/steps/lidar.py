@@ -460,27 +460,22 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     A query of several sweeps is the L-PC accumulated as the platform moves (stages.lpc.accumulate_lpc), its sweeps
     placed by the platform's odometry (`_odometry`: the true motion with a short-range odometry's errors, as the
     guess stands for GNSS). It is localised at 1, 2, 4, ... sweeps and with all of them (seed 001 Fig. 10, the
-    error against the L-PC's length): the first from the guess, each later one from the last verified answer
-    (ICP alone, as a tracking robot), and from the guess again when that does not verify (2018-05-15 S02: its
-    one sweep, 36 structure points, verified on the ground alone 47 cm off; the L-PC's 125 refuse it). The headline lpc_error_* figures are those of the whole L-PC; lpc_single_*
+    error against the L-PC's length) by stages.lpc.lpc_growth_curve: the first from the guess, each later one
+    tracked from the last verified answer, and from the guess again when that does not verify (2018-05-15 S02:
+    its one sweep, 36 structure points, verified on the ground alone 47 cm off; the L-PC's 125 refuse it). The headline lpc_error_* figures are those of the whole L-PC; lpc_single_*
     those of the query's own sweep."""
-    from stages.lpc import accumulate_lpc, localize_lpc, pose_error
+    from stages.lpc import accumulate_lpc, lpc_growth_curve, pose_error
 
     cloud, rows, odo_rng = load_gpc(gpc), [], np.random.default_rng(1)
     for q in lpc_queries(survey, ingest, truth_to_map, to_map):
         odometry = _odometry(q.T_first_k, odo_rng)
         acc = accumulate_lpc(q.sweeps, odometry)
-        steps, guess, tracked = [], q.guess, False
-        for n in sorted({*(n for n in (2**i for i in range(8)) if n < len(q.sweeps)), len(q.sweeps)}):
-            res = localize_lpc(acc.first(n), cloud, guess, config.lpc, tracked=tracked)
-            if tracked and not res.ok:  # lost (or tracking a wrong answer): from the guess again, keypoints and all
-                res = localize_lpc(acc.first(n), cloud, q.guess, config.lpc)
-            mm, deg = pose_error(res.T_map_local, q.T_true)
-            steps.append({"n_sweeps": n, "ok": res.ok, "error_mm": mm, "error_deg": deg, "reason": res.reason,
-                          "length_cm": float(np.linalg.norm(acc.poses[n - 1][:2, 3])) * 100,
-                          "error_global_mm": pose_error(res.T_map_local, q.T_global)[0]})
-            if res.ok:
-                guess, tracked = res.T_map_local, True
+        at = sorted({*(n for n in (2**i for i in range(8)) if n < len(q.sweeps)), len(q.sweeps)})
+        steps = [{"n_sweeps": g.n_sweeps, "ok": g.ok, "error_mm": g.translation_error_mm,
+                  "error_deg": g.rotation_error_deg, "reason": g.reason,
+                  "travel_cm": float(np.linalg.norm(acc.poses[g.n_sweeps - 1][:2, 3])) * 100,
+                  "error_global_mm": pose_error(g.T_map_local, q.T_global)[0]}
+                 for g in lpc_growth_curve(acc.sweeps(), q.T_true, cloud, config.lpc, q.guess, at)]
         row = {"file": q.file, **steps[-1], "steps": steps}
         if len(q.sweeps) > 1:  # the odometry's error at the last sweep
             row["odometry_error_mm"] = float(np.linalg.norm(odometry[-1][:3, 3] - q.T_first_k[-1][:3, 3])) * 1000
@@ -494,7 +489,7 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
                    lpc_error_max_mm=float(np.max([r["error_mm"] for r in ok])),
                    lpc_error_median_global_mm=float(np.median([r["error_global_mm"] for r in ok])),
                    lpc_sweeps_median=float(np.median([r["n_sweeps"] for r in ok])),
-                   lpc_length_median_cm=float(np.median([r["length_cm"] for r in ok])))
+                   lpc_travel_median_cm=float(np.median([r["travel_cm"] for r in ok])))
     single = [r["steps"][0] for r in rows if r["steps"][0]["ok"]]
     if single and any(len(r["steps"]) > 1 for r in rows):
         out.update(lpc_single_error_median_mm=float(np.median([s["error_mm"] for s in single])),
@@ -596,7 +591,7 @@ def lidar_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, 
         if gpc is not None and any(len(r["steps"]) > 1 for r in lpc["queries"]):  # type: ignore[index]
             from stages.lpc import write_growth_figure
 
-            write_growth_figure([[(s["length_cm"], s["error_mm"]) for s in r["steps"] if s["ok"]]
+            write_growth_figure([[(s["travel_cm"], s["error_mm"]) for s in r["steps"] if s["ok"]]
                                  for r in lpc["queries"]], out / "lpc_growth.png",  # type: ignore[index]
                                 f"{ref.date}: L-PC error against its length ({lpc['n_ok']} of {lpc['n_queries']} "
                                 "queries verified)")

@@ -39,9 +39,9 @@ class Accumulated:
     poses: F64  # (K, 4, 4) T_first_k
     counts: NDArray[np.int64]  # (K,) points each sweep added
 
-    def first(self, n: int) -> F64:
-        """The L-PC (M_n, 3) of the first n sweeps."""
-        return self.points[: int(self.counts[:n].sum())]
+    def sweeps(self) -> list[F64]:
+        """Each sweep's points (M_k, 3) in the first one's frame."""
+        return np.split(self.points, np.cumsum(self.counts)[:-1])
 
 
 def accumulate_lpc(sweeps: Sequence[F64], odometry: F64) -> Accumulated:

@@ -4,9 +4,9 @@ The seed reads the row from one end, accumulating the L-PC, and localises at
 seven stations 1.5 m apart: the error falls from about 12-13 mm on the first
 metre to about 5 mm. `lpc_growth_curve` replays that: sweeps already in the
 local (odometry) frame are accumulated one by one and the growing L-PC is
-localised after each addition; the first localisation uses `initial_guess`
-(None: global registration), each later one the previous answer when it was
-verified (tracking, as the platform would), else `initial_guess` again.
+localised after each addition (or at the given counts); the first localisation
+uses `initial_guess` (None: global registration), each later one tracks from
+the last verified answer, as the platform would.
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ class GrowthStep:
     rotation_error_deg: float
     fitness: float
     reason: str
+    T_map_local: NDArray[np.float64]  # (4, 4) the answer (not trusted when ok is False)
 
 
 def _length_m(parts: Sequence[NDArray[np.float64]]) -> float:
@@ -53,34 +54,44 @@ def lpc_growth_curve(
     gpc: GpcLike,
     config: LpcConfig,
     initial_guess: NDArray[np.float64] | None = None,
+    at: Sequence[int] | None = None,
 ) -> list[GrowthStep]:
-    """Error after each added sweep (each (M_i, 3), local frame) against the true T_map_local.
+    """Error of the L-PC of the first n sweeps (each (M_i, 3), local frame) against the true T_map_local, for each n
+    of `at` (increasing; None: after every sweep).
 
     true_poses: one (4, 4) for all steps (a drift-free local frame) or one per
-    step (the truth of the L-PC accumulated up to that sweep).
+    sweep (the truth of the L-PC accumulated up to that sweep). The first
+    localisation starts from initial_guess; each later one, once one verified,
+    runs ICP alone from the last verified answer (tracked), and from
+    initial_guess again when that does not verify (lost, or tracking a wrong
+    answer).
     """
     truth = np.asarray(true_poses, dtype=np.float64)
     truth = np.broadcast_to(truth, (len(sweeps), 4, 4)) if truth.ndim == 2 else truth
     if truth.shape != (len(sweeps), 4, 4):
         raise InputError(f"lpc_growth_curve: {len(sweeps)} sweeps but true poses of shape {truth.shape}")
+    counts = list(range(1, len(sweeps) + 1)) if at is None else list(at)
+    if any(not 1 <= n <= len(sweeps) for n in counts) or sorted(set(counts)) != counts:
+        raise InputError(f"lpc_growth_curve: at {counts} must rise within 1 .. {len(sweeps)}")
+    parts = [np.asarray(s, dtype=np.float64) for s in sweeps]
     steps: list[GrowthStep] = []
-    parts: list[NDArray[np.float64]] = []
-    guess = initial_guess
-    for k, sweep in enumerate(sweeps):
-        parts.append(np.asarray(sweep, dtype=np.float64))
-        local = np.concatenate(parts)
-        res = localize_lpc(local, gpc, guess, config)
-        dt_mm, dr_deg = pose_error(res.T_map_local, truth[k])
-        steps.append(
-            GrowthStep(k + 1, len(local), _length_m(parts) * 100, res.ok, dt_mm, dr_deg, res.fitness, res.reason)
-        )
-        guess = res.T_map_local if res.ok else initial_guess
+    guess, tracked = initial_guess, False
+    for n in counts:
+        local = np.concatenate(parts[:n])
+        res = localize_lpc(local, gpc, guess, config, tracked=tracked)
+        if tracked and not res.ok:
+            res = localize_lpc(local, gpc, initial_guess, config)
+        dt_mm, dr_deg = pose_error(res.T_map_local, truth[n - 1])
+        steps.append(GrowthStep(n, len(local), _length_m(parts[:n]) * 100, res.ok, dt_mm, dr_deg, res.fitness,
+                                res.reason, res.T_map_local))
+        if res.ok:
+            guess, tracked = res.T_map_local, True
     return steps
 
 
 def write_growth_figure(curves: Sequence[Sequence[tuple[float, float]]], path: Path, title: str = "") -> None:
-    """PNG of the localisation error against the L-PC's length (seed 001 Fig. 10): one grey line per query,
-    each a sequence of (length_cm, error_mm), and the median at each step in black."""
+    """PNG of the localisation error as the L-PC grows (seed 001 Fig. 10): one grey line per query, each a
+    sequence of (distance travelled cm, error_mm), and the median at each step in black."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -97,7 +108,7 @@ def write_growth_figure(curves: Sequence[Sequence[tuple[float, float]]], path: P
         ax.legend()
     ax.axhline(5.0, color="tab:green", ls="--", lw=1)
     ax.axhline(13.0, color="tab:red", ls="--", lw=1)
-    ax.set_xlabel("L-PC length (cm)")
+    ax.set_xlabel("distance travelled while accumulating (cm)")
     ax.set_ylabel("localisation error (mm)")
     ax.set_title(title or "L-PC localisation error against its length")
     fig.savefig(path, bbox_inches="tight")

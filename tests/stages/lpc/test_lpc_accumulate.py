@@ -49,7 +49,7 @@ def test_the_sweeps_are_placed_in_the_first_ones_frame_by_the_odometry() -> None
     world = acc.points @ T[0, :3, :3].T + T[0, :3, 3]  # the L-PC at the first pose is the sweeps in the world
     expect = np.concatenate([s @ T[k, :3, :3].T + T[k, :3, 3] for k, s in enumerate(sweeps)])
     assert np.allclose(world, expect)
-    assert len(acc.first(2)) == len(sweeps[0]) + len(sweeps[1])
+    assert [len(p) for p in acc.sweeps()] == [len(s) for s in sweeps]
 
 
 def test_the_accumulated_lpc_localises_its_first_sweep(gpc: Gpc) -> None:

@@ -106,6 +106,10 @@ def test_error_against_lpc_length(gpc: Gpc) -> None:
     assert all(s.ok for s in steps)
     assert all(s.translation_error_mm <= 13.0 for s in steps)  # the seed's 4-13 mm
     assert steps[-1].length_cm > steps[0].length_cm + 150
+    some = lpc_growth_curve(sweeps, T, gpc, LpcConfig(), initial_guess=guess, at=[2, 6])  # only at these counts
+    assert [s.n_sweeps for s in some] == [2, 6] and all(s.ok and s.translation_error_mm <= 13.0 for s in some)
+    with pytest.raises(InputError, match=r"at \[6, 2\] must rise within 1 .. 6"):
+        lpc_growth_curve(sweeps, T, gpc, LpcConfig(), initial_guess=guess, at=[6, 2])
 
 
 def test_lpc_beyond_max_range_is_a_clear_error(gpc: Gpc) -> None:
