@@ -192,14 +192,13 @@ def query_sequence(ctx: Context, query: tuple[str, float, np.ndarray, np.ndarray
     R), k query_sequence_step_m steps forward along the query's heading, standing on the terrain (stop and go)."""
     name, t, p, R = query
     yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-    head = np.array([np.cos(yaw), np.sin(yaw)])
-    out = []
-    for k in range(1, ctx.cfg.query_sequence_sweeps):
-        x, y = p[:2] + head * k * ctx.cfg.query_sequence_step_m
-        z, pitch, roll = attitude_on_terrain(ctx.scene.terrain, np.array([x]), np.array([y]), np.array([yaw]))
-        out.append((f"{name}_{k}", t + k * QUERY_SEQUENCE_DT_S, np.array([x, y, z[0]]),
-                    rot_ypr(np.array([[yaw, pitch[0], roll[0]]]))[0]))
-    return out
+    k = np.arange(1, ctx.cfg.query_sequence_sweeps)
+    xy = p[:2] + np.outer(k * ctx.cfg.query_sequence_step_m, [np.cos(yaw), np.sin(yaw)])
+    yaws = np.full(len(k), yaw)
+    z, pitch, roll = attitude_on_terrain(ctx.scene.terrain, xy[:, 0], xy[:, 1], yaws)
+    Rs = rot_ypr(np.column_stack([yaws, pitch, roll]))
+    return [(f"{name}_{j}", t + j * QUERY_SEQUENCE_DT_S, np.array([x, y, zj]), Rj)
+            for j, (x, y), zj, Rj in zip(k.tolist(), xy, z, Rs)]
 
 
 def simulate_survey(field: FieldConfig, config: SimulateConfig, date: dt.date, out_root: Path,

@@ -57,7 +57,7 @@ def write_static(w: SurveyWriter, ctx: Context) -> None:
 
 
 def write_ground_truth(w: SurveyWriter, ctx: Context, queries: list[tuple[str, float, F64, F64]],
-                       sequences: list[list[tuple[str, float, F64, F64]]] | None = None) -> None:
+                       sequences: list[list[tuple[str, float, F64, F64]]]) -> None:
     """ground_truth/: trajectory, plants, stations, queries (evaluation only); the true pose of every sweep of
     each query's sequence (sequences[i] for queries[i]) too."""
     tr = ctx.traj
@@ -79,7 +79,7 @@ def write_ground_truth(w: SurveyWriter, ctx: Context, queries: list[tuple[str, f
             files.append(f)
             pos.append(p)
             rots.append(R)
-        for name_k, _, p_k, R_k in (sequences[i] if sequences else []):
+        for name_k, _, p_k, R_k in sequences[i]:
             files.append(f"sweeps/{name_k}.pcd")
             pos.append(p_k)
             rots.append(R_k)
@@ -90,12 +90,12 @@ def write_ground_truth(w: SurveyWriter, ctx: Context, queries: list[tuple[str, f
 
 
 def write_query_lists(w: SurveyWriter, ctx: Context, queries: list[tuple[str, float, F64, F64]],
-                      sequences: list[list[tuple[str, float, F64, F64]]] | None = None) -> None:
+                      sequences: list[list[tuple[str, float, F64, F64]]]) -> None:
     """queries/images.csv (t,file) and queries/sweeps.csv (t,file,sensor): each query's sweep followed by the rest
     of its sequence (sequences[i] for queries[i])."""
     t = [ctx.epoch0 + q[1] for q in queries]
     w.csv("queries/images.csv", "t,file", [t, [f"images/{q[0]}.png" for q in queries]], ["%.6f", "%s"])
-    sweeps = [s for i, q in enumerate(queries) for s in [q, *(sequences[i] if sequences else [])]]
+    sweeps = [s for i, q in enumerate(queries) for s in [q, *sequences[i]]]
     w.csv("queries/sweeps.csv", "t,file,sensor", [[ctx.epoch0 + s[1] for s in sweeps],
                                                   [f"sweeps/{s[0]}.pcd" for s in sweeps],
                                                   ["lidar_top"] * len(sweeps)], ["%.6f", "%s", "%s"])
