@@ -133,14 +133,22 @@ class PlantsConfig(BaseModel):
         description="'power' split: rounds of re-measuring each plant's enclosing circle and re-assigning the points "
         "by the power diagram of those circles.",
     )
-    centre_method: Literal["balanced", "circle", "centroid", "top"] = Field(
-        "balanced",
+    centre_method: Literal["upper", "balanced", "circle", "centroid", "top"] = Field(
+        "upper",
         description="Plant centre: 'circle' = centre of the minimum enclosing circle of the points' xy (unbiased by "
         "one-sided sampling, see detect.py), 'centroid' = mean xy of the points (the seed's K-means centroid), "
         "'top' = mean xy of the highest 10 % of the points, 'balanced' = the centroid where the surveyed path "
         "passes on both sides and the row is not seen clearly more from one side (no one-sided sampling to lean "
         "it, while an irregular outline moves the circle's centre), the circle elsewhere and without a path. R is "
-        "the enclosing circle's for 'circle' and 'balanced'.",
+        "the enclosing circle's for 'circle' and 'balanced'. 'upper' (the default) = mean xy of the plant's points "
+        "at or above the `upper_quantile` of their heights: a plant's upper part (a cabbage's head and inner "
+        "leaves, a bean's upper nodes) stands over its stem, while its outer, lower leaves spread and droop "
+        "irregularly and move both the circle and the centroid (full demo season, median centre error with the "
+        "circle/centroid 'balanced' -> 'upper': see detect.py); R is the enclosing circle's.",
+    )
+    upper_quantile: float = Field(
+        0.5, ge=0, lt=1, description="'upper': the centre is the mean xy of the points at or above this quantile of "
+        "the plant's point heights.",
     )
     balanced_reach_m: float = Field(
         2.0, gt=0, description="'balanced': the surveyed path within this of the plant decides its sides."

@@ -39,21 +39,24 @@ densely and the far side sparsely, so the centroid of the points (the seed's
 K-means centre) moves towards the sensor. The minimum enclosing circle of the
 points' xy only needs the outline, and even with one half of the outline
 missing it still holds the full widest chord, so its centre does not move;
-it is also the seed's enveloping cylinder with the least radius R
-(`centre_method` keeps the centroid and the top for comparison; the test
-field measures all three). Where the surveyed path passes on both sides of a
-plant and its row is not sampled clearly more on one side (the median over the
-row's plants of the fraction of a plant's points on one side of its circle
-centre within `balanced_max_imbalance` of one half), the centroid is not leaned
-by the sampling, while the circle's centre follows the plant's irregular
-outline (its longest leaves): the default `balanced` takes the centroid there
-and the circle elsewhere. The guard is coarse: one plant's halves differ by its
-shape, and the demo dates' rows spread by up to 0.1 about one half, so a row
-seen 43 / 57 (the test field's side-looking lidar, whose plants lean 1 cm to
-the sensor) passes it; only the path tells both sides apart (full demo season:
-median centre error 0.91 / 1.40 / 1.79 / 1.89 cm with the circle on 05-04,
-06-02, 06-15, 07-08; the centroid, with the circle's R, 0.58 / 1.00 / 1.45 /
-1.32). Ground at the plant (z_ground): the soil level at
+it is also the seed's enveloping cylinder with the least radius R, and R and
+the cone are always measured about it. But real plants are not round: the
+circle's centre follows the irregular outline (the longest outer leaves),
+which is what the demo season's cabbages and beans show. The default centre
+(`upper`) is the mean xy of the plant's points at or above the median of
+their heights: the upper part (a cabbage's head and inner leaves, a bean's
+upper nodes) stands over the stem, while the outer leaves spread and droop
+with random reach; seen mostly from above, it is also leaned less by the
+sampling than the centroid of all the points (the test field, sampled from
+one side: lean -0.85 cm against the centroid's -2.5; the simulator's cabbages:
+median 0.79 cm against the circle's 2.13 and the centroid's 1.02). Full demo
+season, median centre error against the global fit, 05-04 ... 07-08:
+`upper` 0.80 / 1.00 / 0.88 / 0.91 / 1.02 cm; `balanced` (the centroid where
+the path passes on both sides and the row is seen evenly, the circle
+elsewhere; the default before) 0.82 / 1.10 / 1.24 / 1.48 / 1.36. On the test
+field's idealised cones and domes the circle stays best (0.17 cm):
+`centre_method` keeps `balanced`, the circle, the centroid and the top.
+Ground at the plant (z_ground): the soil level at
 the centre plus the median offset of the soil in a ring round the plant
 (`soil_ring_gap_m`, `soil_ring_width_m`; not the DEM, which lies under the
 band). Height = `top_quantile` of z minus that ground; cone: geometry.fit_cone.
@@ -169,6 +172,13 @@ def _measure(
     if method in ("centroid", "top"):
         r = float(np.linalg.norm(xy - c, axis=1).max())
     return c, r
+
+
+def upper_centre(xyz: NDArray[np.float64], quantile: float) -> NDArray[np.float64]:
+    """Centre (2,) of one plant's points (M, 3): the mean xy of those at or above the `quantile` of their heights.
+    A plant's upper part stands over its stem; its outer leaves spread and droop with random reach (centre_method
+    'upper')."""
+    return xyz[xyz[:, 2] >= np.quantile(xyz[:, 2], quantile), :2].mean(axis=0)
 
 
 def seen_from_both_sides(centres: NDArray[np.float64], path_xy: NDArray[np.float64] | None, reach_m: float,
@@ -464,10 +474,9 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
     z_base = gpc.ground_height_at(centres) + soil.at(centres) if len(found) else np.zeros(0)
     tree = cKDTree(all_pts[:, :2]) if len(found) else None
     reach = config.soil_ring_gap_m + config.soil_ring_width_m
-    kept: list[tuple[NDArray[np.float64], float, float, float, NDArray[np.float64]]] = []
+    kept: list[tuple[NDArray[np.float64], float, float, float, NDArray[np.float64], NDArray[np.float64]]] = []
     n_slender = n_low = n_steep = n_far = n_centroid = 0
-    far = (cKDTree(path_xy).query(centres)[0] > config.max_path_distance_m if path_xy is not None and len(path_xy)
-           and len(centres) else np.zeros(len(centres), bool))
+    path_tree = cKDTree(path_xy) if path_xy is not None and len(path_xy) else None
     thr_at = np.maximum(config.min_height_m, config.noise_sigmas * soil.sigma_at(centres))  # (P,)
     both = (seen_from_both_sides(centres, path_xy, config.balanced_reach_m, config.balanced_max_resultant)
             & evenly_seen(found, config.row_gap_m, config.balanced_max_imbalance, config.balanced_min_row_plants)
@@ -493,21 +502,24 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         if slope[i] > config.max_ground_slope:  # a bank (the ditch's): the ground model is not the soil there
             n_steep += 1
             continue
-        if far[i]:  # at the edge of the lidars' reach: seen only at grazing incidence, from afar
-            n_far += 1
-            continue
+        axis = c  # the enveloping cylinder's: R and the cone are measured about it
         if both[i]:  # its row seen evenly from both sides: the centroid, which an irregular outline does not move
             c = p[:, :2].mean(axis=0)
-            n_centroid += 1
-        kept.append((c, radius, height, zg, p))
+        elif config.centre_method == "upper":  # the part standing over the stem
+            c = upper_centre(p, config.upper_quantile)
+        if path_tree is not None and path_tree.query(c)[0] > config.max_path_distance_m:
+            n_far += 1  # at the edge of the lidars' reach: seen only at grazing incidence, from afar
+            continue
+        n_centroid += int(both[i])
+        kept.append((c, radius, height, zg, p, axis))
     centres = np.array([k[0] for k in kept]).reshape(-1, 2)
-    radii = np.array([k[1] for k in kept])
+    radii, axes = np.array([k[1] for k in kept]), np.array([k[5] for k in kept]).reshape(-1, 2)
     order, rows = row_order(centres, config.row_gap_m)
     plants: list[Plant] = []
     for rank, i in enumerate(order):
-        c, radius, height, zg, p = kept[i]
-        d = np.linalg.norm(p[:, :2] - c, axis=1)
-        own = _outside_neighbours(p[:, :2], i, centres, radii)  # the overlap lens holds the neighbour's low edge
+        c, radius, height, zg, p, axis = kept[i]
+        d = np.linalg.norm(p[:, :2] - axis, axis=1)
+        own = _outside_neighbours(p[:, :2], i, axes, radii)  # the overlap lens holds the neighbour's low edge
         cone = fit_cone(d[own], p[own, 2] - zg, radius, height)
         pid = f"p{rank + 1:04d}"
         plants.append(Plant(pid, float(c[0]), float(c[1]), zg, radius, height, len(p), cone, int(rows[i])))

@@ -51,7 +51,7 @@ def test_circle_centre_is_unbiased_where_the_centroid_leans_to_the_sensor(gpc: G
     lines = []
     lean: dict[str, float] = {}
     errors: dict[str, float] = {}
-    for method in ("circle", "centroid", "top"):
+    for method in ("circle", "centroid", "top", "upper"):
         plants = _detect(gpc, centre_method=method)
         pairs = match_plants(plants, field.truth, MATCH_RADIUS_M)
         off = np.array([[plants[i].x - field.truth[j].x, plants[i].y - field.truth[j].y] for i, j, _ in pairs])
@@ -62,6 +62,7 @@ def test_circle_centre_is_unbiased_where_the_centroid_leans_to_the_sensor(gpc: G
     assert lean["centroid"] < -1.0  # the denser near side pulls the centroid towards the sensor
     assert abs(lean["circle"]) < 0.3
     assert errors["circle"] < errors["centroid"] / 3
+    assert abs(lean["upper"]) < abs(lean["centroid"]) / 2  # the upper part is seen from above, less from the side
 
 
 def test_power_split_beats_the_seeds_kmeans_on_touching_plants(gpc: Gpc, field: ff.Field) -> None:
@@ -196,3 +197,40 @@ def test_balanced_centres_need_the_path_on_both_sides_and_an_evenly_seen_row() -
     assert evenly_seen(both, 0.3, 0.1, 5).all()
     assert not evenly_seen(half, 0.3, 0.1, 5).any()
     assert not evenly_seen(both[:4], 0.3, 0.1, 5).any()  # too few plants in the row to tell
+
+
+def test_upper_centre_follows_the_stem_of_the_simulators_cabbages() -> None:
+    """The simulator's cabbages on the last demo date (a head wrapped by inner leaves, outer leaves of random reach
+    drooping to the soil), their surface sampled twice as densely on the sensor's side and on a 1 cm voxel grid, as
+    a G-PC holds them: the mean xy of the upper half lies nearer the stem than the enclosing circle's centre (moved
+    by the longest leaves) and the centroid (leaned by the sampling)."""
+    import datetime as dt
+
+    from stages.plants.detect import upper_centre
+    from stages.plants.geometry import trimmed_enclosing_circle
+    from stages.simulate.config import SimulateConfig
+    from stages.simulate.plants import plant_mesh, population
+
+    config, date, rng = SimulateConfig(), dt.date(2018, 7, 8), np.random.default_rng(0)
+    errors: dict[str, list[float]] = {"upper": [], "circle": [], "centroid": []}
+    for plant in population(config):
+        if plant.species != "cabbage" or not plant.present_on(date):
+            continue
+        mesh = plant_mesh(plant, date, 0.0, config.seed)
+        tri = mesh.vertices[mesh.triangles]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        k = rng.choice(len(tri), 30000, p=area / area.sum())
+        u, v = rng.random((2, len(k)))
+        flip = u + v > 1
+        u[flip], v[flip] = 1 - u[flip], 1 - v[flip]
+        pts = tri[k, 0] + u[:, None] * (tri[k, 1] - tri[k, 0]) + v[:, None] * (tri[k, 2] - tri[k, 0])
+        pts = pts[(pts[:, 2] > 0.03) & (rng.random(len(pts)) < np.where(pts[:, 1] < plant.y, 1.0, 0.5))]
+        pts = (np.unique(np.floor(pts / 0.01), axis=0) + 0.5) * 0.01
+        truth = np.array([plant.x, plant.y])
+        for name, c in (("upper", upper_centre(pts, 0.5)), ("circle", trimmed_enclosing_circle(pts[:, :2], 8, 0.0)[0]),
+                        ("centroid", pts[:, :2].mean(axis=0))):
+            errors[name].append(float(np.linalg.norm(c - truth)) * 100)
+    med = {name: float(np.median(e)) for name, e in errors.items()}
+    print("\nmedian centre error (cm):", {k: round(v, 2) for k, v in med.items()}, "over", len(errors["upper"]))
+    assert len(errors["upper"]) >= 30
+    assert med["upper"] < 0.9 * min(med["circle"], med["centroid"]) and med["upper"] < 1.0
