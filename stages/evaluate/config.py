@@ -30,6 +30,11 @@ class EvaluateConfig(BaseModel):
         "mean keyframe residual within 3 local_sigma_m: the cell the map itself gives to that place, which is the cell "
         "the robot must find to use the map's grid and routes. Both are always reported (cells / cells_global)."
     )
+    direction_tie_deg: float = Field(
+        0.5, ge=0, le=22.5, description="Table IV orientation: a true heading within this of the border between two "
+        "of the 8 directions is as near one as the other, and either counts as its direction (2018-07-08 S15 stands "
+        "0.06 deg from a border; its estimate, 0.16 deg off, fell on the other side)."
+    )
     local_sigma_m: float = Field(
         0.5, gt=0, description="Bandwidth of the local displacement; rows 2 m apart do not mix below ~0.7 m."
     )

@@ -139,3 +139,22 @@ def test_local_frame_follows_the_maps_bend_and_global_frame_does_not(lanes):
     assert evaluate_queries(queries, grids, local_to_map, T_BASE_CAM)["0.3"]["success_rate"] == 1.0
     # no keyframe within 3 sigma: no correction, the global fit alone
     assert np.allclose(local_to_map.apply(np.array([50.0, 50.0, 0.0])), global_to_map.apply(np.array([50.0, 50.0, 0.0])))
+
+
+def test_a_heading_on_the_border_of_two_directions_counts_either(lanes):
+    """A true heading 0.06 deg past the border of two directions (22.5 deg from the column axis) and an estimate
+    0.16 deg off it, on the other side: with direction_tie_deg 0.5 either direction is the query's; with 0 the
+    estimate is wrong; an estimate a whole direction off is wrong either way."""
+    T_base, T_cam, grids = lanes
+    truth_to_map, _ = map_alignment(T_base[:, :3, 3], T_base[:, :3, 3])
+    axis = np.degrees(np.arctan2(grids["0.3"].col_axis[1], grids["0.3"].col_axis[0]))
+
+    def at(yaw_deg: float) -> np.ndarray:
+        return base_pose(5.05, 1.57, np.radians(axis + yaw_deg))
+
+    true = at(22.56)
+    queries = [QueryOutcome("border", at(22.40) @ T_BASE_CAM, true), QueryOutcome("off", at(67.5) @ T_BASE_CAM, true)]
+    tied = evaluate_queries(queries, grids, truth_to_map, T_BASE_CAM, direction_tie_deg=0.5)["0.3"]
+    strict = evaluate_queries(queries, grids, truth_to_map, T_BASE_CAM)["0.3"]
+    assert tied["orientation_accuracy"] == pytest.approx(0.5) and tied["direction_ties"] == 2
+    assert strict["orientation_accuracy"] == 0.0 and strict["direction_ties"] == 0
