@@ -135,18 +135,18 @@ def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResu
 
 def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, keyframes: StageResult,
             sfm: StageResult, config: FarmmapConfig, lidar_frame: F64):
-    """The visual cross-date constraint: up to visual.max_keyframes of the date's keyframes relocalised in the
-    parent's camera map (its relocalisation indices, newest date first, as pipeline.localize answers); the date's
-    keyframes are taken in its lidar map's frame (lidar_frame, as date_map)."""
+    """The visual cross-date constraints (stages.season.visual_constraints): up to visual.max_keyframes of the
+    date's keyframes relocalised in the parent's camera map (its relocalisation indices, newest date first, as
+    pipeline.localize answers); the date's keyframes are taken in its lidar map's frame (lidar_frame, as date_map)."""
     import cv2
 
     from pipeline.localize import reloc_indices
     from stages.reloc import Relocalizer, load_index, localize_in_order
-    from stages.season import visual_constraint
+    from stages.season import visual_constraints
 
     indices = reloc_indices(parent.files, parent.dates)
     if not indices:
-        return None, {"ok": False, "reason": f"version {parent.name} has no relocalisation index"}
+        return [], {"ok": False, "reason": f"version {parent.name} has no relocalisation index"}
     relocs = [(d, Relocalizer(load_index(parent.local_path(rel).parent), config.reloc, None)) for d, rel in indices]
     names, _, T_cam = _camera_keyframes(sfm)
     T_cam = _moved_poses(T_cam, lidar_frame)
@@ -160,9 +160,9 @@ def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, key
         if answer.ok:
             own.append(T_cam[i])
             prev.append(answer.T_world_cam)
-    constraint, report = visual_constraint(np.array(own).reshape(-1, 4, 4), np.array(prev).reshape(-1, 4, 4), T_parent_ref,
-                                           ref_date, date, config.season.visual)
-    return constraint, {**report, "tried": int(len(pick)), "relocalised": len(own)}
+    constraints, report = visual_constraints(np.array(own).reshape(-1, 4, 4), np.array(prev).reshape(-1, 4, 4),
+                                             T_parent_ref, ref_date, date, config.season.visual)
+    return constraints, {**report, "tried": int(len(pick)), "relocalised": len(own)}
 
 
 def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, ingest: StageResult,
@@ -194,8 +194,7 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
                   for d in previous_corr}  # a version from before the frames: the visual scale alone
         ref_date = state.dates[-1]
         T_parent_ref = previous_corr[ref_date] @ np.linalg.inv(frames[ref_date])  # from its frame in the season
-        c, visual = _visual(parent, ref_date, T_parent_ref, date, keyframes, sfm, config, S)
-        constraints = [c] if c is not None else []
+        constraints, visual = _visual(parent, ref_date, T_parent_ref, date, keyframes, sfm, config, S)
     # the date's own frame at the season's scale: the visual fit's, when it tied the date to the season
     scales[date] = float(visual["scale"]) if constraints else 1.0
     frames[date] = _scaling(scales[date]) @ S

@@ -17,7 +17,7 @@ from stages.season.register import register_centres
 from stages.season.state import SeasonState
 from stages.season.structure import post_centres
 from stages.season.types import CrossDateConstraint, DateGnss, DateMap, DatePlants, Registration, SeasonError
-from stages.season.visual import visual_constraint
+from stages.season.visual import visual_constraint, visual_constraints
 
 __all__ = [
     "CrossDateConstraint",
@@ -42,5 +42,6 @@ __all__ = [
     "post_centres",
     "register_centres",
     "visual_constraint",
+    "visual_constraints",
     "write_posegraph",
 ]

@@ -195,6 +195,17 @@ class VisualConfig(BaseModel):
         0.02, gt=0, description="Floor of the constraint's translation sigma (relocalisation errors of one survey are "
                                 "correlated, so the pairs are not counted as independent).",
     )
+    per_keyframe: bool = Field(
+        True, description="One constraint per agreeing keyframe (season/visual.py visual_constraints) instead of one "
+                          "rigid transform put at the keyframes' centre: the date's correction is fitted on ties "
+                          "spread along the survey (2018-05-04 answered from 2018-05-15's keyframes: query error "
+                          "median 0.82 -> 0.55 cm, max 2.28 -> 1.89 cm, 30 cm success 0.909 -> 1.0).",
+    )
+    per_keyframe_sigma_m: float = Field(
+        0.02, gt=0, description="Translation sigma of one keyframe's constraint (its relocalisation error; 5 mm "
+                                "gave the same figures).")
+    per_keyframe_sigma_rad: float = Field(
+        0.005, gt=0, description="Rotation sigma of one keyframe's constraint (its relocalisation error).")
 
 
 class StructureConfig(BaseModel):

@@ -88,3 +88,29 @@ def visual_constraint(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref
     report.update(ok=True, rms_m=rms, rotation_rms_deg=float(np.degrees(rot_rms)), spread_m=spread, sigma_m=sigma_t)
     T_ref_new = inv(np.asarray(T_previous_ref, float)) @ T_prev_new
     return CrossDateConstraint(date_ref, date_new, T_ref_new, cov, centre, "visual"), report
+
+
+def visual_constraints(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref: str, date_new: str,
+                       config: VisualConfig) -> tuple[list[CrossDateConstraint], dict[str, object]]:
+    """The constraints date_ref <- date_new of visual_constraint's fit: that one rigid constraint
+    (config.per_keyframe False), or one per inlier keyframe (True): each relocalised keyframe's own transform
+    new frame -> previous map (its pose there times the inverse of its own, at the fitted scale), centred on the
+    keyframe, with per_keyframe_sigma_m / per_keyframe_sigma_rad. The one rigid constraint enters the graph between
+    the two keyframes nearest its centre, and the rest of each date hangs on its odometry; ties along the whole
+    survey fix the date's correction (a rigid transform of its products) where its queries are. What is left is
+    how two dates' camera maps bend against each other (each ~1.5 cm from the truth), which no rigid correction
+    removes. Empty with the reason in the report when visual_constraint refuses."""
+    c, report = visual_constraint(own_T, previous_T, T_previous_ref, date_ref, date_new, config)
+    if c is None or not config.per_keyframe:
+        return ([] if c is None else [c]), report
+    own_T = scaled_poses(np.asarray(own_T, float).reshape(-1, 4, 4), float(report["scale"]))  # type: ignore[arg-type]
+    prev_T = np.asarray(previous_T, float).reshape(-1, 4, 4)
+    T_prev_new = np.asarray(T_previous_ref, float) @ c.T_a_b
+    res = np.linalg.norm(own_T[:, :3, 3] @ T_prev_new[:3, :3].T + T_prev_new[:3, 3] - prev_T[:, :3, 3], axis=1)
+    inl = np.flatnonzero(res <= config.inlier_threshold_m)
+    cov = np.diag([config.per_keyframe_sigma_rad**2] * 3 + [config.per_keyframe_sigma_m**2] * 3)
+    ref_from_prev = inv(np.asarray(T_previous_ref, float))
+    out = [CrossDateConstraint(date_ref, date_new, ref_from_prev @ prev_T[k] @ inv(own_T[k]), cov, own_T[k, :3, 3],
+                               "visual") for k in inl]
+    report.update(per_keyframe=len(out))
+    return out, report

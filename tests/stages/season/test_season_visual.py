@@ -211,3 +211,40 @@ def test_a_date_off_the_seasons_scale_is_taken_at_it():
     off = (T1[:, :3, 3] @ C1r[:3, :3].T + C1r[:3, 3])
     want_r = (B0 @ season.truth_T[1])[:, :3, 3] @ C0r[:3, :3].T + C0r[:3, 3]
     assert np.sqrt(np.mean(np.sum((off - want_r) ** 2, axis=1))) > 0.04
+
+
+def test_ties_along_the_survey_hold_the_dates_together_where_one_tie_at_the_centre_does_not():
+    """The second date's own frame turned by 0.5 deg about a far point against the first's (its own GNSS heading)
+    and its fixes 0.5 m noisy: one rigid tie enters the graph at the keyframes' centre and the rest of the date
+    hangs on its odometry and GNSS; one tie per relocalised keyframe (visual_constraints, per_keyframe) holds it
+    along the whole survey."""
+    from stages.season import visual_constraints
+
+    rng = np.random.default_rng(4)
+    own = _serpentine(80)
+    cams = _poses(own)
+    t = np.arange(len(own), dtype=float)
+    frames = {"2018-05-04": _T(0.0, (1.5, -1.0, 0.0)), "2018-05-15": _T(np.radians(0.5), (-1.2, 1.6, 0.0))}
+    dates, shifted = [], {}
+    for date, F in frames.items():
+        T = F @ np.tile(np.eye(4), (len(own), 1, 1))
+        T[:, :3, 3] = own @ F[:3, :3].T + F[:3, 3]
+        fixes = own + rng.normal(0, 0.5, own.shape)
+        dates.append(DateMap(date, t, T, DatePlants(np.zeros((0, 2)), np.zeros(0), np.zeros(0)),
+                             DateGnss(t, fixes, np.full(own.shape, 0.5))))
+        shifted[date] = F @ cams
+    gaps = {}
+    for per_keyframe in (False, True):
+        config = SeasonConfig()
+        config = config.model_copy(update={"visual": config.visual.model_copy(update={"per_keyframe": per_keyframe})})
+        first = merge_season(dates[:1], config)
+        C1 = first.corrections["2018-05-04"]
+        prev = _moved(C1, shifted["2018-05-04"], np.random.default_rng(6), sigma_m=0.003, sigma_deg=0.05)
+        cons, report = visual_constraints(shifted["2018-05-15"], prev, C1, "2018-05-04", "2018-05-15", config.visual)
+        assert len(cons) == (len(own) if per_keyframe else 1) and report["ok"]
+        second = merge_season(dates[1:], config, previous=first.state, constraints=cons)
+        p1, p2 = second.poses["2018-05-04"][:, :3, 3], second.poses["2018-05-15"][:, :3, 3]
+        gaps[per_keyframe] = float(np.max(np.linalg.norm(p1 - p2, axis=1)))
+    print(f"\nlargest gap between the dates' keyframes: one tie {gaps[False] * 100:.2f} cm, "
+          f"per keyframe {gaps[True] * 100:.2f} cm")
+    assert gaps[True] < 0.01 and gaps[True] < gaps[False] / 2
