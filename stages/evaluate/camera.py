@@ -141,12 +141,10 @@ def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid
     for key, grid in grids.items():
         ok = np.all(np.isfinite(est_xy), axis=1)
         est_dir = np.where(ok, directions_of(grid, R_est), -1)
-        true_dir = directions_of(grid, R_true)
         angle = heading_angles_deg(grid, R_true)
-        tie = (angles_to_directions(angle - direction_tie_deg) != angles_to_directions(angle + direction_tie_deg))
-        either = tie & ((est_dir == angles_to_directions(angle - direction_tie_deg))
-                        | (est_dir == angles_to_directions(angle + direction_tie_deg)))
-        true_dir = np.where(either, est_dir, true_dir)
+        below, above = angles_to_directions(angle - direction_tie_deg), angles_to_directions(angle + direction_tie_deg)
+        tie = below != above  # NaN (no heading): -1 on both sides, no tie
+        true_dir = np.where(tie & ((est_dir == below) | (est_dir == above)), est_dir, angles_to_directions(angle))
         errors = cell_errors(grid, est_xy, true_xy, est_dir, true_dir)
         out[key] = {**cell_metrics(errors), "queries": m, "localised": int(ok.sum()), "direction_ties": int(tie.sum())}
     return out
