@@ -462,8 +462,8 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     guess stands for GNSS). It is localised at 1, 2, 4, ... sweeps and with all of them (seed 001 Fig. 10, the
     error against the L-PC's length) by stages.lpc.lpc_growth_curve: the first from the guess, each later one
     tracked from the last verified answer, and from the guess again when that does not verify (2018-05-15 S02:
-    its one sweep, 36 structure points, verified on the ground alone 47 cm off; the L-PC's 125 refuse it). The headline lpc_error_* figures are those of the whole L-PC; lpc_single_*
-    those of the query's own sweep."""
+    its one sweep, 36 structure points, verified on the ground alone 47 cm off; the L-PC's 125 refuse it). The
+    headline lpc_error_* figures are those of the whole L-PC; lpc_single_* those of the query's own sweep."""
     from stages.lpc import accumulate_lpc, lpc_growth_curve, pose_error
 
     cloud, rows, odo_rng = load_gpc(gpc), [], np.random.default_rng(1)

@@ -23,6 +23,7 @@ the dates' GNSS offsets differ by 2.3 m.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from stages.season.config import VisualConfig
 from stages.season.geometry import inv, kabsch_3d
@@ -47,7 +48,16 @@ def scaled_poses(T: F64, scale: float) -> F64:
 
 def visual_constraint(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref: str, date_new: str,
                       config: VisualConfig) -> tuple[CrossDateConstraint | None, dict[str, object]]:
-    """The constraint date_ref <- date_new from camera poses own_T (N, 4, 4) of the new date's keyframes (its own
+    """The rigid constraint of _fit (see there)."""
+    c, report, _, _ = _fit(own_T, previous_T, T_previous_ref, date_ref, date_new, config)
+    return c, report
+
+
+def _fit(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref: str, date_new: str, config: VisualConfig,
+         ) -> tuple[CrossDateConstraint | None, dict[str, object], F64, NDArray[np.bool_]]:
+    """(constraint, report, the new date's poses at the fitted scale (N, 4, 4), inlier mask (N,)).
+
+    The constraint date_ref <- date_new from camera poses own_T (N, 4, 4) of the new date's keyframes (its own
     frame) and previous_T (N, 4, 4), the same keyframes relocalised in the previous map, whose frame maps into
     date_ref's own frame by inv(T_previous_ref) (T_previous_ref: date_ref's own frame -> the previous map's).
     None (with the reason in the report) when too few pairs agree or the scale is further from one than
@@ -60,16 +70,19 @@ def visual_constraint(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref
     own_T, prev_T = np.asarray(own_T, float).reshape(-1, 4, 4), np.asarray(previous_T, float).reshape(-1, 4, 4)
     own, prev = own_T[:, :3, 3], prev_T[:, :3, 3]
     report: dict[str, object] = {"pairs": int(len(own))}
+    none = np.zeros(len(own), bool)
     if len(own) < config.min_pairs:
-        return None, {**report, "ok": False, "reason": f"{len(own)} relocalised keyframes < min_pairs {config.min_pairs}"}
+        return (None, {**report, "ok": False, "reason": f"{len(own)} relocalised keyframes < min_pairs {config.min_pairs}"},
+                own_T, none)
     fit = robust_sim3(own, prev, config.inlier_threshold_m, seed=0, min_inliers=config.min_pairs)
     if fit is None:
-        return None, {**report, "ok": False, "reason": f"fewer than {config.min_pairs} pairs agree on one transform"}
+        return (None, {**report, "ok": False, "reason": f"fewer than {config.min_pairs} pairs agree on one transform"},
+                own_T, none)
     inl = np.asarray(fit.inliers, dtype=bool)
     scale = float(fit.transform.scale)
     report.update(inliers=int(inl.sum()), scale=scale)
     if abs(scale - 1.0) > config.max_scale_error:
-        return None, {**report, "ok": False, "reason": f"scale {scale:.4f} between two metric maps"}
+        return None, {**report, "ok": False, "reason": f"scale {scale:.4f} between two metric maps"}, own_T, none
     own_T = scaled_poses(own_T, scale)  # the new date's own frame at the previous map's scale (see merge_date)
     own = own_T[:, :3, 3]
     src, dst = _with_axes(own_T[inl]).reshape(-1, 3), _with_axes(prev_T[inl]).reshape(-1, 3)
@@ -87,30 +100,26 @@ def visual_constraint(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref
     cov = np.diag([sigma_r**2] * 3 + [sigma_t**2] * 3)
     report.update(ok=True, rms_m=rms, rotation_rms_deg=float(np.degrees(rot_rms)), spread_m=spread, sigma_m=sigma_t)
     T_ref_new = inv(np.asarray(T_previous_ref, float)) @ T_prev_new
-    return CrossDateConstraint(date_ref, date_new, T_ref_new, cov, centre, "visual"), report
+    return CrossDateConstraint(date_ref, date_new, T_ref_new, cov, centre, "visual"), report, own_T, inl
 
 
 def visual_constraints(own_T: F64, previous_T: F64, T_previous_ref: F64, date_ref: str, date_new: str,
                        config: VisualConfig) -> tuple[list[CrossDateConstraint], dict[str, object]]:
-    """The constraints date_ref <- date_new of visual_constraint's fit: that one rigid constraint
+    """The constraints date_ref <- date_new of the visual fit (_fit): its one rigid constraint
     (config.per_keyframe False), or one per inlier keyframe (True): each relocalised keyframe's own transform
     new frame -> previous map (its pose there times the inverse of its own, at the fitted scale), centred on the
-    keyframe, with per_keyframe_sigma_m / per_keyframe_sigma_rad. The one rigid constraint enters the graph between
-    the two keyframes nearest its centre, and the rest of each date hangs on its odometry; ties along the whole
+    keyframe, with per_keyframe_sigma_m / per_keyframe_sigma_rad. The one rigid constraint enters the graph
+    between the two keyframes nearest its centre, and the rest of each date hangs on its odometry; ties along the whole
     survey fix the date's correction (a rigid transform of its products) where its queries are. What is left is
     how two dates' camera maps bend against each other (each ~1.5 cm from the truth), which no rigid correction
-    removes. Empty with the reason in the report when visual_constraint refuses."""
-    c, report = visual_constraint(own_T, previous_T, T_previous_ref, date_ref, date_new, config)
+    removes. Empty with the reason in the report when the fit refuses."""
+    c, report, own_T, inl = _fit(own_T, previous_T, T_previous_ref, date_ref, date_new, config)
     if c is None or not config.per_keyframe:
         return ([] if c is None else [c]), report
-    own_T = scaled_poses(np.asarray(own_T, float).reshape(-1, 4, 4), float(report["scale"]))  # type: ignore[arg-type]
     prev_T = np.asarray(previous_T, float).reshape(-1, 4, 4)
-    T_prev_new = np.asarray(T_previous_ref, float) @ c.T_a_b
-    res = np.linalg.norm(own_T[:, :3, 3] @ T_prev_new[:3, :3].T + T_prev_new[:3, 3] - prev_T[:, :3, 3], axis=1)
-    inl = np.flatnonzero(res <= config.inlier_threshold_m)
     cov = np.diag([config.per_keyframe_sigma_rad**2] * 3 + [config.per_keyframe_sigma_m**2] * 3)
     ref_from_prev = inv(np.asarray(T_previous_ref, float))
     out = [CrossDateConstraint(date_ref, date_new, ref_from_prev @ prev_T[k] @ inv(own_T[k]), cov, own_T[k, :3, 3],
-                               "visual") for k in inl]
+                               "visual") for k in np.flatnonzero(inl)]
     report.update(per_keyframe=len(out))
     return out, report
