@@ -244,6 +244,13 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         refined = refine_on_ground(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(), fused, rig,
                                    config.trajectory.ground_refine)
         t_out, T_out, ground_report = refined.t, refined.T_world_base, refined.report
+    structure_report = None
+    if config.trajectory.structure_refine.enabled:  # heading and x, y on the plants and posts seen from several places
+        from stages.trajectory.structure import refine_on_structure
+
+        on_structure = refine_on_structure(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(),
+                                           Trajectory(t_out, T_out), rig, config.trajectory.structure_refine)
+        T_out, structure_report = on_structure.T_world_base, on_structure.report
     P, q = T_out[:, :3, 3], _quat_wxyz(T_out[:, :3, :3])
     with work.writing("trajectory", key, config.trajectory) as out:
         write_csv(out / "trajectory.csv", TRAJECTORY_HEADER,
@@ -255,7 +262,8 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
                   "camera_keyframes": 0 if camera is None else len(camera),
                   "n_keys": len(keys), "n_wheel": 0 if wheel is None else len(wheel.t), "n_gnss": 0 if gnss is None else len(gnss),
                   "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o,
-                  "scale": scale_report, "lanes": lanes_report, "ground_refine": ground_report}
+                  "scale": scale_report, "lanes": lanes_report, "ground_refine": ground_report,
+                  "structure_refine": structure_report}
         write_report(out, report, started)
     return work.result("trajectory", key)
 

@@ -9,6 +9,7 @@ Pure stage functions over typed inputs and one config (TrajectoryConfig):
 - fusion.fuse_trajectory: lidar + wheel odometry + camera map + GNSS in a robust gtsam pose graph, field ENU;
 - lanes.cross_lane_factors: the lanes' clouds registered onto each other, as loop closures for the fusion;
 - ground.refine_on_ground: the final trajectory's height, roll and pitch refined on the soil every lidar sees;
+- structure.refine_on_structure: then its x, y and heading on the plants and posts seen from several places;
 - g2o.write_g2o / read_g2o / optimise_pose_graph.
 """
 
@@ -23,9 +24,10 @@ from stages.trajectory.inputs import GnssEnu, gnss_enu
 from stages.trajectory.lanes import LaneFactors, cross_lane_factors, find_lanes
 from stages.trajectory.odometry import OdometryResult, kiss_icp_odometry, with_disagreement
 from stages.trajectory.pushbroom import PushbroomReport, assemble_pushbroom
+from stages.trajectory.structure import refine_on_structure
 
 __all__ = [
-    "FusedTrajectory", "GnssEnu", "LaneFactors", "cross_lane_factors", "find_lanes", "OdometryResult", "PushbroomReport", "RefinedTrajectory", "refine_on_ground", "TrajectoryConfig", "assemble_pushbroom",
+    "FusedTrajectory", "GnssEnu", "LaneFactors", "cross_lane_factors", "find_lanes", "OdometryResult", "PushbroomReport", "RefinedTrajectory", "refine_on_ground", "refine_on_structure", "TrajectoryConfig", "assemble_pushbroom",
     "camera_base_trajectory", "deskew", "fuse_trajectory", "gnss_enu", "keys_with_keyframes", "kiss_config",
     "kiss_icp_odometry", "optimise_pose_graph", "read_g2o", "se3", "sweep_motion", "with_disagreement", "write_g2o",
 ]

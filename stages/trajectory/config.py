@@ -421,19 +421,12 @@ class GroundRefineConfig(BaseModel):
     min_points: int = Field(2000, ge=10, description="With fewer usable points the trajectory is left as it is.")
 
 
-class ScaleConfig(BaseModel):
-    """The camera map's metric scale measured by the lidar map's crispness (stages.trajectory.scale)."""
+class StructureSampleConfig(BaseModel):
+    """The structure a lidar map is judged on (scale.py, structure.py): a subsample of every sweep and scan, the
+    points standing above the soil."""
 
     model_config = ConfigDict(extra="forbid")
 
-    enabled: bool = Field(
-        True,
-        description="When the trajectory is anchored on the camera map, rescale the anchors by the scale at which "
-                    "the lidar points above the soil are crispest (fewest occupied voxels). The camera map's metric "
-                    "scale is the wheel odometry's (demo season: 0.1-1.1 % off), and a plant seen by the spinning "
-                    "lidar from 12 m behind and 12 m ahead is smeared along the travel by that fraction of 24 m. "
-                    "Off: the kiss-icp travel of fusion.camera_scale_from_lidar (degenerate on a flat field).",
-    )
     points_per_sweep: int = Field(3000, ge=1, description="Points drawn from each 3-D sweep (at random, seeded).")
     points_per_scan: int = Field(100, ge=1, description="Points drawn from each 2-D scan.")
     min_range_m: float = Field(0.3, ge=0, description="Returns nearer than this (the platform) are not used.")
@@ -445,6 +438,54 @@ class ScaleConfig(BaseModel):
     structure_height_m: float = Field(
         0.04, ge=0, description="Points at least this far above the soil are structure (plants, posts): the soil "
                                 "and the beds run along the travel and do not blur with the scale.")
+
+
+class StructureRefineConfig(StructureSampleConfig):
+    """Horizontal position and heading refined on the structure the lidars see from several places (structure.py)."""
+
+    enabled: bool = Field(
+        True,
+        description="Refine x, y and heading of the final trajectory on the plants and posts seen again and again "
+                    "(after the ground refinement). 2018-05-04, same camera map: heading error 0.179 -> 0.152 deg "
+                    "RMS, L-PC median 13.1 -> 11.1 mm (docs/design.md).",
+    )
+    knot_s: float = Field(1.0, gt=0, description="Knot spacing of the piecewise-linear correction (s).")
+    points_per_sweep: int = Field(1000, ge=1, description="Points drawn from each 3-D sweep (at random, seeded).")
+    neighbours: int = Field(12, ge=4, description="Neighbours of a point's plane, and searched for its pair.")
+    max_pair_m: float = Field(0.05, gt=0, description="A point's pair is at most this far from it.")
+    min_dt_s: float = Field(
+        1.0, gt=0, description="A point's pair was seen at least this long before or after it (one sweep's points "
+                               "share its error).")
+    max_normal_z: float = Field(
+        0.8, gt=0, le=1, description="Points whose plane is flatter than this (|n_z| above it) are left out.")
+    max_pairs: int = Field(300_000, ge=100, description="At most this many pairs per iteration (drawn at random).")
+    point_sigma_m: float = Field(0.01, gt=0, description="Sigma of a pair's point-to-plane residual.")
+    kernel_k: float = Field(1.345, gt=0, description="Huber kernel width in point sigmas.")
+    irls_iterations: int = Field(3, ge=1, description="Reweighting rounds of the robust least squares.")
+    smooth_sigma_m: float = Field(0.001, gt=0, description="Sigma of the second difference of dx, dy between knots.")
+    smooth_sigma_rad: float = Field(0.0003, gt=0, description="Sigma of the second difference of dyaw between knots.")
+    prior_sigma_m: float = Field(0.02, gt=0, description="Sigma of the dx, dy correction itself about 0.")
+    prior_sigma_rad: float = Field(0.005, gt=0, description="Sigma of the dyaw correction itself about 0.")
+    max_correction_m: float = Field(0.1, gt=0, description="dx, dy corrections are clipped to this.")
+    max_correction_rad: float = Field(0.02, gt=0, description="dyaw corrections are clipped to this.")
+    iterations: int = Field(4, ge=1, le=10, description="Rounds of pairing -> correction.")
+    coarse_scale: float = Field(
+        3.0, ge=1, description="The first round pairs within this many times max_pair_m, with as many times "
+                               "point_sigma_m; the reach shrinks geometrically to max_pair_m by the last round.")
+    min_pairs: int = Field(2000, ge=10, description="With fewer usable pairs the trajectory is left as it is.")
+
+
+class ScaleConfig(StructureSampleConfig):
+    """The camera map's metric scale measured by the lidar map's crispness (stages.trajectory.scale)."""
+
+    enabled: bool = Field(
+        True,
+        description="When the trajectory is anchored on the camera map, rescale the anchors by the scale at which "
+                    "the lidar points above the soil are crispest (fewest occupied voxels). The camera map's metric "
+                    "scale is the wheel odometry's (demo season: 0.1-1.1 % off), and a plant seen by the spinning "
+                    "lidar from 12 m behind and 12 m ahead is smeared along the travel by that fraction of 24 m. "
+                    "Off: the kiss-icp travel of fusion.camera_scale_from_lidar (degenerate on a flat field).",
+    )
     voxel_m: float = Field(0.02, gt=0, description="Voxel of the occupancy count (averaged over two grid offsets).")
     coarse_step: float = Field(0.0025, gt=0, description="Step of the scale search over 1 +- fusion.camera_scale_max_change.")
     fine_step: float = Field(0.00025, gt=0, description="Step of the refinement around the coarse minimum (then a parabola).")
@@ -481,6 +522,9 @@ class TrajectoryConfig(BaseModel):
     lanes: LanesConfig = Field(default_factory=LanesConfig, description="Cross-lane consistency of the lidar map.")
     ground_refine: GroundRefineConfig = Field(
         default_factory=GroundRefineConfig, description="Height, roll and pitch refined on the soil the lidars see.")
+    structure_refine: StructureRefineConfig = Field(
+        default_factory=StructureRefineConfig,
+        description="Horizontal position and heading refined on the structure the lidars see from several places.")
     scale: ScaleConfig = Field(
         default_factory=ScaleConfig, description="The camera map's metric scale from the lidar map's crispness.")
 

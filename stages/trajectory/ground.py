@@ -119,6 +119,15 @@ def sample_points(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, *, 
     return t, v, p, counts
 
 
+def sample_with(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, cfg: Any, rng: np.random.Generator
+                ) -> tuple[F64, F32, F32, dict[str, int]]:
+    """sample_points with a refinement config's sampling fields (min_range_m, max_range_m, max_base_height_m,
+    points_per_sweep, points_per_scan)."""
+    return sample_points(sweeps, trajectory, rig, min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m,
+                         max_base_height_m=cfg.max_base_height_m, points_per_sweep=cfg.points_per_sweep,
+                         points_per_scan=cfg.points_per_scan, rng=rng)
+
+
 def _cell_medians(xyz: F64, cell_m: float) -> tuple[F64, F64, NDArray[np.int64]]:
     """Per point (N,): the median height of its cell, the cell's median absolute deviation, and its point count."""
     ij = np.floor(xyz[:, :2] / cell_m).astype(np.int64)
@@ -142,9 +151,34 @@ def _rotations(droll: F64, dpitch: F64) -> F64:
     return Rotation.from_rotvec(np.column_stack([droll, dpitch, np.zeros_like(droll)])).as_matrix()
 
 
-def _selector(n_knots: int, k: int) -> sp.csr_matrix:
-    """(K, 3K) picking component k of every knot."""
-    return sp.csr_matrix((np.ones(n_knots), (np.arange(n_knots), 3 * np.arange(n_knots) + k)), shape=(n_knots, 3 * n_knots))
+def knot_priors(n_knots: int, smooth: tuple[float, float, float], prior: tuple[float, float, float]) -> sp.csr_matrix:
+    """(3K, 3K) information of the priors on K knots of 3 components: second differences with sigmas `smooth`, the
+    value itself about 0 with sigmas `prior` (one per component)."""
+    K = n_knots
+    D = sp.diags([np.ones(K - 2), -2.0 * np.ones(K - 2), np.ones(K - 2)], [0, 1, 2], shape=(max(K - 2, 0), K))
+    H = sp.csr_matrix((3 * K, 3 * K))
+    for k in range(3):
+        S = sp.csr_matrix((np.ones(K), (np.arange(K), 3 * np.arange(K) + k)), shape=(K, 3 * K))  # component k
+        DS = D @ S
+        H = H + (DS.T @ DS) / smooth[k] ** 2 + (S.T @ S) / prior[k] ** 2
+    return H
+
+
+def robust_solve(A: sp.csr_matrix, e: F64, H_prior: sp.csr_matrix, x_now: F64, sigma: float, kernel_k: float,
+                 irls_iterations: int) -> F64:
+    """The knot update dx (K, 3) minimising the Huber-weighted residuals e + A dx (sigma each) under the priors
+    H_prior, which hold the total correction x_now + dx, not the update."""
+    x = x_now.ravel()
+    g_prior = H_prior @ x
+    w = np.ones(e.size)
+    dx = np.zeros(x.size)
+    for _ in range(irls_iterations):
+        Wd = sp.diags(w / sigma**2)
+        H = (A.T @ Wd @ A + H_prior).tocsc()
+        dx = -spsolve(H, A.T @ (Wd @ e) + g_prior)
+        r = np.abs(e + A @ dx) / sigma
+        w = np.where(r <= kernel_k, 1.0, kernel_k / np.maximum(r, 1e-12))  # Huber
+    return dx.reshape(x_now.shape)
 
 
 def _solve(j: NDArray[np.int64], a: F64, v: F64, e: F64, x_now: F64, cfg: GroundRefineConfig) -> F64:
@@ -156,25 +190,9 @@ def _solve(j: NDArray[np.int64], a: F64, v: F64, e: F64, x_now: F64, cfg: Ground
     b = 1.0 - a
     jac = np.column_stack([b, b * v[:, 1], -b * v[:, 0], a, a * v[:, 1], -a * v[:, 0]]).ravel()
     A = sp.csr_matrix((jac, (rows, cols)), shape=(n, 3 * K))
-    smooth = (cfg.smooth_sigma_m, cfg.smooth_sigma_rad, cfg.smooth_sigma_rad)
-    prior = (cfg.prior_sigma_m, cfg.prior_sigma_rad, cfg.prior_sigma_rad)
-    D = sp.diags([np.ones(K - 2), -2.0 * np.ones(K - 2), np.ones(K - 2)], [0, 1, 2], shape=(max(K - 2, 0), K))
-    H_prior = sp.csr_matrix((3 * K, 3 * K))
-    for k in range(3):
-        Sk = _selector(K, k)
-        Dk = D @ Sk
-        H_prior = H_prior + (Dk.T @ Dk) / smooth[k] ** 2 + (Sk.T @ Sk) / prior[k] ** 2
-    x = x_now.ravel()
-    g_prior = H_prior @ x  # the priors hold the total correction x + dx, not the update
-    w = np.ones(n)
-    dx = np.zeros(3 * K)
-    for _ in range(cfg.irls_iterations):
-        Wd = sp.diags(w / cfg.point_sigma_m**2)
-        H = (A.T @ Wd @ A + H_prior).tocsc()
-        dx = -spsolve(H, A.T @ (Wd @ e) + g_prior)
-        r = np.abs(e + A @ dx) / cfg.point_sigma_m
-        w = np.where(r <= cfg.kernel_k, 1.0, cfg.kernel_k / np.maximum(r, 1e-12))  # Huber
-    return dx.reshape(K, 3)
+    H_prior = knot_priors(K, (cfg.smooth_sigma_m, cfg.smooth_sigma_rad, cfg.smooth_sigma_rad),
+                          (cfg.prior_sigma_m, cfg.prior_sigma_rad, cfg.prior_sigma_rad))
+    return robust_solve(A, e, H_prior, x_now, cfg.point_sigma_m, cfg.kernel_k, cfg.irls_iterations)
 
 
 def refine_on_ground(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, config: GroundRefineConfig,
@@ -190,9 +208,7 @@ def refine_on_ground(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, 
     rng = np.random.default_rng(seed)
     tk = np.asarray(trajectory.t, dtype=np.float64)
     T_keys = np.asarray(trajectory.T_world_base, dtype=np.float64)
-    t, v32, p32, counts = sample_points(sweeps, trajectory, rig, min_range_m=cfg.min_range_m, max_range_m=cfg.max_range_m,
-                                        max_base_height_m=cfg.max_base_height_m, points_per_sweep=cfg.points_per_sweep,
-                                        points_per_scan=cfg.points_per_scan, rng=rng)
+    t, v32, p32, counts = sample_with(sweeps, trajectory, rig, cfg, rng)
     report: dict[str, Any] = {**counts, "knot_s": cfg.knot_s, "cell_m": cfg.cell_m}
     if t.size < cfg.min_points or tk[-1] - tk[0] < 2 * cfg.knot_s:
         report.update(applied=False, reason=f"{t.size} ground points (min_points {cfg.min_points}) over "
