@@ -73,7 +73,7 @@ class RefinedTrajectory:
 
     t: F64  # (K,)
     T_world_base: F64  # (K, 4, 4)
-    correction: F64  # (K, 3) dz (m), droll, dpitch (rad) applied at each knot
+    correction: F64  # (K, 3) applied at each pose: dz (m), droll, dpitch (rad) on the soil; dx, dy (m), dyaw (rad) on structure
     report: dict[str, Any] = field(default_factory=dict)
 
 
