@@ -125,7 +125,8 @@ def lidar_eval_key(config: FarmmapConfig, trajectory: StageResult, plants: Stage
     inputs = {"trajectory": trajectory.ref, "plants": plants.ref, **({"gpc": gpc.ref} if gpc else {})}
     return stage_key("lidar_eval", {"lpc": config.lpc.model_dump(mode="json"), "match_radius_m": DEFAULT_MATCH_RADIUS_M,
                                     "query_frame": config.evaluate.query_frame,
-                                    "local_sigma_m": config.evaluate.local_sigma_m}, inputs)
+                                    "local_sigma_m": config.evaluate.local_sigma_m,
+                                    "local_poses": "map_poses", "track_on": "structure"}, inputs)
 
 
 def built_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult | None
@@ -438,7 +439,7 @@ def lpc_truth(trajectory: StageResult, truth_trajectory: Trajectory, config: Far
 
     A, traj = _truth_to_map(trajectory, truth_trajectory)
     if config.evaluate.query_frame == "local":
-        return A, _truth_to_map_local(trajectory, truth_trajectory, A, config.evaluate.local_sigma_m), traj
+        return A, _truth_to_map_local(trajectory, truth_trajectory, A, config.evaluate.local_sigma_m, config), traj
     return A, Similarity(1.0, A[:3, :3], A[:3, 3]), traj
 
 
@@ -505,17 +506,40 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     return out
 
 
-def _truth_to_map_local(trajectory: StageResult, truth_trajectory: Trajectory, A: F64,
-                        sigma_m: float) -> TruthToMap:
+def _truth_to_map_local(trajectory: StageResult, truth_trajectory: Trajectory, A: F64, sigma_m: float,
+                        config: FarmmapConfig) -> TruthToMap:
     """The global rigid fit A (4, 4) plus the lidar map's own displacement at each place (stages.evaluate
-    LocalTruthToMap over the fused trajectory against the truth, one pose in ten), as camera_eval judges queries."""
+    LocalTruthToMap over the fused trajectory against the truth), as camera_eval judges queries.
+
+    Only the poses whose sweeps build the G-PC carry the map's displacement (map_poses): the stop-and-go stations,
+    where the queries are taken, are standstills the G-PC leaves out, and there the fused pose drifts away from
+    the map the passes built (2018-05-04 S07: the standing pose 17 / 20 mm off along / across, the G-PC there 0.3 /
+    0.6 mm off). Taken one pose per 10 poses in time, a station's standing poses outweighed the passes."""
     from stages.evaluate import LocalTruthToMap
     from stages.sfm.sim3 import Similarity
 
     fused, gt_t = read_trajectory(trajectory), np.asarray(truth_trajectory.t)
-    t = fused.t[::10]
+    keep = map_poses(fused, config.trajectory.pushbroom)
+    t = fused.t[keep]
     true = np.column_stack([np.interp(t, gt_t, np.asarray(truth_trajectory.T_world_base)[:, k, 3]) for k in range(3)])
-    return LocalTruthToMap(Similarity(1.0, A[:3, :3], A[:3, 3]), true, fused.T_world_base[::10, :3, 3], sigma_m)
+    return LocalTruthToMap(Similarity(1.0, A[:3, :3], A[:3, 3]), true, fused.T_world_base[keep, :3, 3], sigma_m)
+
+
+def map_poses(poses: Trajectory, pushbroom) -> NDArray[np.int64]:  # pushbroom: stages.trajectory.config.PushbroomConfig
+    """Indices of the poses whose sweeps the G-PC keeps (the pushbroom rules, applied to the trajectory itself): not
+    turning faster than max_yaw_rate_rad_s, and at least min_travel_m (or 5 mm) on from the last pose kept."""
+    from stages.trajectory.pushbroom import yaw_rate
+
+    T = np.asarray(poses.T_world_base)
+    ok = np.ones(len(poses), bool)
+    if pushbroom.max_yaw_rate_rad_s is not None:
+        ok = np.abs(yaw_rate(poses, pushbroom.yaw_rate_window_s)) <= pushbroom.max_yaw_rate_rad_s
+    step, out, last = max(pushbroom.min_travel_m, 0.005), [], None
+    for i in np.flatnonzero(ok):
+        if last is None or np.linalg.norm(T[i, :2, 3] - last) >= step:
+            out.append(i)
+            last = T[i, :2, 3]
+    return np.asarray(out, dtype=np.int64)
 
 
 def _truth_to_map(trajectory: StageResult, truth_trajectory: Trajectory) -> tuple[F64, dict[str, float]]:

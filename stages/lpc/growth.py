@@ -11,6 +11,8 @@ the last verified answer, as the platform would.
 
 from __future__ import annotations
 
+import math
+
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,10 +63,13 @@ def lpc_growth_curve(
 
     true_poses: one (4, 4) for all steps (a drift-free local frame) or one per
     sweep (the truth of the L-PC accumulated up to that sweep). The first
-    localisation starts from initial_guess; each later one, once one verified,
-    runs ICP alone from the last verified answer (tracked), and from
+    localisation starts from initial_guess; each later one, once one verified
+    on structure, runs ICP alone from the last such answer (tracked), and from
     initial_guess again when that does not verify (lost, or tracking a wrong
-    answer).
+    answer). An answer verified on the ground alone (too few structure points)
+    is reported but not tracked: the ground fixes height and tilt, not where
+    along and across it lies, and ICP from there keeps that error (2018-05-04
+    S15: 38.7 mm off at one sweep, still 35.2 mm at eight; 8 mm from the guess).
     """
     truth = np.asarray(true_poses, dtype=np.float64)
     truth = np.broadcast_to(truth, (len(sweeps), 4, 4)) if truth.ndim == 2 else truth
@@ -84,7 +89,7 @@ def lpc_growth_curve(
         dt_mm, dr_deg = pose_error(res.T_map_local, truth[n - 1])
         steps.append(GrowthStep(n, len(local), _length_m(parts[:n]) * 100, res.ok, dt_mm, dr_deg, res.fitness,
                                 res.reason, res.T_map_local))
-        if res.ok:
+        if res.ok and not math.isnan(res.structure_fitness):  # verified on structure: a seed worth tracking
             guess, tracked = res.T_map_local, True
     return steps
 
