@@ -29,7 +29,7 @@ import time
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -39,6 +39,9 @@ from pipeline.config import FarmmapConfig
 from pipeline.steps.common import SurveyRef, field_of, gnss_fixes, read_csv, write_csv
 from pipeline.survey import open_survey
 from pipeline.types import Rig, SensorMount, Trajectory
+
+if TYPE_CHECKING:
+    from stages.trajectory.config import PushbroomConfig
 
 F64 = NDArray[np.float64]
 DEFAULT_MATCH_RADIUS_M = 0.1  # PlantsConfig has no match radius (checked): evaluation uses this one
@@ -439,7 +442,7 @@ def lpc_truth(trajectory: StageResult, truth_trajectory: Trajectory, config: Far
 
     A, traj = _truth_to_map(trajectory, truth_trajectory)
     if config.evaluate.query_frame == "local":
-        return A, _truth_to_map_local(trajectory, truth_trajectory, A, config.evaluate.local_sigma_m, config), traj
+        return A, _truth_to_map_local(trajectory, truth_trajectory, A, config), traj
     return A, Similarity(1.0, A[:3, :3], A[:3, 3]), traj
 
 
@@ -506,7 +509,7 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     return out
 
 
-def _truth_to_map_local(trajectory: StageResult, truth_trajectory: Trajectory, A: F64, sigma_m: float,
+def _truth_to_map_local(trajectory: StageResult, truth_trajectory: Trajectory, A: F64,
                         config: FarmmapConfig) -> TruthToMap:
     """The global rigid fit A (4, 4) plus the lidar map's own displacement at each place (stages.evaluate
     LocalTruthToMap over the fused trajectory against the truth), as camera_eval judges queries.
@@ -522,10 +525,11 @@ def _truth_to_map_local(trajectory: StageResult, truth_trajectory: Trajectory, A
     keep = map_poses(fused, config.trajectory.pushbroom)
     t = fused.t[keep]
     true = np.column_stack([np.interp(t, gt_t, np.asarray(truth_trajectory.T_world_base)[:, k, 3]) for k in range(3)])
-    return LocalTruthToMap(Similarity(1.0, A[:3, :3], A[:3, 3]), true, fused.T_world_base[keep, :3, 3], sigma_m)
+    return LocalTruthToMap(Similarity(1.0, A[:3, :3], A[:3, 3]), true, fused.T_world_base[keep, :3, 3],
+                           config.evaluate.local_sigma_m)
 
 
-def map_poses(poses: Trajectory, pushbroom) -> NDArray[np.int64]:  # pushbroom: stages.trajectory.config.PushbroomConfig
+def map_poses(poses: Trajectory, pushbroom: PushbroomConfig) -> NDArray[np.int64]:
     """Indices of the poses whose sweeps the G-PC keeps (the pushbroom rules, applied to the trajectory itself): not
     turning faster than max_yaw_rate_rad_s, and at least min_travel_m (or 5 mm) on from the last pose kept."""
     from stages.trajectory.pushbroom import yaw_rate

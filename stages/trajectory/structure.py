@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from pipeline.types import Rig, Sweep
+from stages.trajectory import se3
 from stages.trajectory.config import StructureRefineConfig
 from stages.trajectory.ground import RefinedTrajectory, knot_priors, robust_solve, sample_with
 from stages.trajectory.pushbroom import TimedPoses
@@ -195,10 +196,7 @@ def refine_on_structure(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Ri
     ak = np.clip((tk - knots[jk]) / step, 0.0, 1.0)
     c = x[jk] * (1 - ak)[:, None] + x[jk + 1] * ak[:, None]
     T = T_keys.copy()
-    cos, sin = np.cos(c[:, 2]), np.sin(c[:, 2])
-    Rz = np.zeros((tk.size, 3, 3))
-    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = cos, -sin, sin, cos, 1.0
-    T[:, :3, :3] = Rz @ T_keys[:, :3, :3]
+    T[:, :3, :3] = se3.pose2(np.zeros(tk.size), np.zeros(tk.size), c[:, 2])[:, :3, :3] @ T_keys[:, :3, :3]
     T[:, :2, 3] += c[:, :2]
     report.update(applied=True, n_knots=n_knots, iterations=history, n_clipped=int(clipped.any(1).sum()),
                   correction_rms={"x_mm": round(1000 * float(np.sqrt(np.mean(x[:, 0] ** 2))), 2),
