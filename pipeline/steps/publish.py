@@ -17,15 +17,17 @@ import json
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from importlib.metadata import PackageNotFoundError, version
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.artefacts import StageResult
 from pipeline.config import FarmmapConfig
+from pipeline.errors import InputError
 from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
 from pipeline.steps.season_eval import season_localisation, season_rmse, season_truth
 from pipeline.store import MapStore
@@ -170,20 +172,42 @@ def write_report_html(staging: Path, title: str, query_errors_cm: dict[str, list
     return figure_count(text)
 
 
-def _moved_camera_rows(rows: list[dict[str, str]], T: NDArray[np.float64]) -> list[tuple[object, ...]]:
-    """keyframes.csv rows (camera-to-world) carried by the rigid transform T (4, 4)."""
+def _moved_camera_rows(rows: list[dict[str, str]],
+                       move: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]]
+                       ) -> list[tuple[object, ...]]:
+    """keyframes.csv rows (camera-to-world) with their poses carried by move(poses (N, 4, 4), times (N,))."""
     from scipy.spatial.transform import Rotation
 
+    if not rows:
+        return []
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat([[float(r[k]) for k in ("qx", "qy", "qz", "qw")] for r in rows]).as_matrix()
+    T[:, :3, 3] = [[float(r[k]) for k in ("x", "y", "z")] for r in rows]
+    T = move(T, np.array([float(r["t"]) for r in rows]))
     out: list[tuple[object, ...]] = []
-    for r in rows:
-        R = T[:3, :3] @ Rotation.from_quat([float(r[k]) for k in ("qx", "qy", "qz", "qw")]).as_matrix()
-        c = T[:3, :3] @ np.array([float(r[k]) for k in ("x", "y", "z")]) + T[:3, 3]
-        x, y, z, w = Rotation.from_matrix(R).as_quat()
+    for r, Tk in zip(rows, T):
+        x, y, z, w = Rotation.from_matrix(Tk[:3, :3]).as_quat()
         if w < 0:
             x, y, z, w = -x, -y, -z, -w
+        c = Tk[:3, 3]
         out.append((r["image"], r["t"], r["date"], f"{c[0]:.4f}", f"{c[1]:.4f}", f"{c[2]:.4f}",
                     f"{w:.8f}", f"{x:.8f}", f"{y:.8f}", f"{z:.8f}"))
     return out
+
+
+def _warped_index(index: Any, times: dict[str, float], merged: Any, date: str, earlier: bool) -> Any:
+    """A relocalisation index (stages.reloc.RelocIndex) of the date moved by the merge (Merged.index_moves): its
+    keyframe centres at their times, each 3-D point by the keyframes that observe it. times: keyframe name -> t."""
+    from stages.reloc import mapped_index
+
+    missing = [n for n in index.names if n not in times]
+    if missing:
+        raise InputError(f"{date}: keyframes.csv has no time for {len(missing)} keyframes of its relocalisation index "
+                         f"(first: {missing[0]})")
+    t = np.array([times[n] for n in index.names])
+    observer, point = index.observations()
+    centres_T, points_T = merged.index_moves(date, t, observer, point, len(index.points_xyz), earlier)
+    return mapped_index(index, centres_T, points_T)
 
 
 def _write_grids(grids: dict[str, Any], folder: Path, frame: Any, destinations: Any = None, full: bool = True) -> None:
@@ -203,9 +227,10 @@ def _write_grids(grids: dict[str, Any], folder: Path, frame: Any, destinations: 
 
 def _stage_merged(staging: Path, merged: Any, ref: SurveyRef, field: Any, frame: Any, config: FarmmapConfig,
                   keyframes: StageResult, sfm: StageResult, grid: StageResult | None) -> None:
-    """The merged season in the common frame: this date's camera map, grids and relocalisation index moved by its
-    correction; every earlier date's keyframes and grids (dates/<date>/grid) moved by the change of theirs;
-    season.json and posegraph.g2o."""
+    """The merged season in the common frame: this date's camera map and grids moved by its correction, its
+    relocalisation index and keyframes by its warp (stages.season.warp: bent as the season graph bent its
+    keyframes); every earlier date's index and keyframes from where the parent put them to where this merge does,
+    its grids (dates/<date>/grid) by the change of its correction; season.json and posegraph.g2o."""
     import pycolmap
 
     from pipeline.steps.camera import load_grids
@@ -213,7 +238,7 @@ def _stage_merged(staging: Path, merged: Any, ref: SurveyRef, field: Any, frame:
     from stages.grid import destinations_json, destinations_table, moved_grid
     from stages.grid import io as grid_io
     from pipeline.localize import reloc_indices
-    from stages.reloc import load_index, moved_index, run_reloc_index, save_index
+    from stages.reloc import load_index, run_reloc_index, save_index
     from stages.season import write_posegraph
     from stages.season.geometry import split_similarity
     from stages.sfm import keyframe_rows, write_model
@@ -221,26 +246,29 @@ def _stage_merged(staging: Path, merged: Any, ref: SurveyRef, field: Any, frame:
     from stages.sfm.sim3 import Similarity
 
     C = merged.corrections[ref.date]
-    rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))
+    rec = pycolmap.Reconstruction(str(sfm.path / "sfm"))  # the date's own frame: index and keyframes from it
+    index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db").index
+    times = {r["image"]: float(r["t"]) for r in read_csv(sfm.path / "keyframes.csv")}
+    save_index(_warped_index(index, times, merged, ref.date, earlier=False), staging / "reloc")
+    own = [dict(zip(KEYFRAMES_CSV_HEADER, map(str, r))) for r in keyframe_rows(rec, times, ref.date)]
+    rows = _moved_camera_rows(own, lambda T, t: merged.poses_to_common(ref.date, T, t))
     rec.transform(Similarity(*split_similarity(C)).to_pycolmap())  # C: the date's scale, then its correction
     write_model(rec, staging / "sfm")
-    index = run_reloc_index(rec, keyframes.path / "images", config.reloc, sfm.path / "colmap" / "database.db")
-    save_index(index.index, staging / "reloc")
     parent = merged.parent
-    if parent is not None:  # every earlier date's index stays, under dates/<date>/reloc, moved by its change
-        for date, rel in reloc_indices(parent.files, parent.dates):
-            delta = merged.corrections[date] @ np.linalg.inv(merged.previous_corrections[date])
-            save_index(moved_index(load_index(parent.local_path(rel).parent), delta), staging / "dates" / date / "reloc")
-    times = {r["image"]: float(r["t"]) for r in read_csv(sfm.path / "keyframes.csv")}
-    rows = keyframe_rows(rec, times, ref.date)
+    old: list[dict[str, str]] = []
     if parent is not None and "keyframes.csv" in parent.files:
         import csv
         import io
 
         old = [r for r in csv.DictReader(io.StringIO(parent.read_text("keyframes.csv"))) if r["date"] != ref.date]
         for date in sorted({r["date"] for r in old}):
-            delta = merged.corrections[date] @ np.linalg.inv(merged.previous_corrections[date])
-            rows += _moved_camera_rows([r for r in old if r["date"] == date], delta)
+            rows += _moved_camera_rows([r for r in old if r["date"] == date],
+                                       lambda T, t, d=date: merged.moved_poses(d, T, t))
+    if parent is not None:  # every earlier date's index stays, under dates/<date>/reloc, moved on by this merge
+        for date, rel in reloc_indices(parent.files, parent.dates):
+            old_times = {r["image"]: float(r["t"]) for r in old if r["date"] == date}
+            moved = _warped_index(load_index(parent.local_path(rel).parent), old_times, merged, date, earlier=True)
+            save_index(moved, staging / "dates" / date / "reloc")
     write_csv(staging / "keyframes.csv", list(KEYFRAMES_CSV_HEADER), sorted(rows, key=lambda r: (r[2], float(r[1]))))
     if grid is not None:
         grids = {k: moved_grid(g, C) for k, g in load_grids(grid).items()}

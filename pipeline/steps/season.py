@@ -43,6 +43,33 @@ class Merged:
     corrections: dict[str, F64]  # date -> T_common_own, a similarity (the date's scale, then a rigid correction)
     previous_corrections: dict[str, F64]  # the parent's, for re-moving the parent's products
     report: dict[str, Any]
+    frames: dict[str, F64]  # date -> its camera map's frame -> its frame in the season graph (a similarity)
+    warps: dict[str, Any]  # date -> stages.season.DateWarp: its graph frame -> the common frame
+    previous_warps: dict[str, Any]  # the parent's (rigid where the parent's products were moved rigidly)
+
+    def poses_to_common(self, date: str, T: F64, t: F64) -> F64:
+        """Camera poses (N, 4, 4, camera-to-world) of the date's camera map frame, taken at times t (N,), in the
+        common frame (its warp)."""
+        own = _moved_poses(np.asarray(T, dtype=np.float64).reshape(-1, 4, 4), self.frames[date])
+        return self.warps[date].poses(own, t)
+
+    def moved_poses(self, date: str, T: F64, t: F64) -> F64:
+        """Camera poses (N, 4, 4) of an earlier date taken at times t (N,), as the parent placed them, where this
+        merge places them."""
+        return self.warps[date].poses(self.previous_warps[date].inverse_poses(T, t), t)
+
+    def index_moves(self, date: str, t: F64, observer: np.ndarray, point: np.ndarray, n_points: int,
+                    earlier: bool) -> tuple[F64, F64]:
+        """The transforms (K, 4, 4) of a relocalisation index's keyframe centres (taken at times t (K,)) and
+        (n_points, 4, 4) of its 3-D points (seen by keyframe observer[m] as point[m]): from the date's camera map
+        frame into the common one, or (earlier) from where the parent put them to where this merge does."""
+        new = self.warps[date]
+        centres, points = new.at(t), new.observed(observer, point, t, n_points)
+        if earlier:
+            old = self.previous_warps[date]
+            return (centres @ np.linalg.inv(old.at(t)),
+                    points @ np.linalg.inv(old.observed(observer, point, t, n_points)))
+        return centres @ self.frames[date], points @ self.frames[date]
 
 
 def base_version(store: MapStore, field: str, date: str) -> MapVersion | None:
@@ -133,11 +160,14 @@ def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResu
     return DateMap(date, t[keep], T_base[keep], p, gnss, structure)
 
 
-def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, keyframes: StageResult,
-            sfm: StageResult, config: FarmmapConfig, lidar_frame: F64):
+def _visual(parent: MapVersion, ref_date: str, parent_warp: Any, ref_keyframes: tuple[F64, F64], date: str,
+            keyframes: StageResult, sfm: StageResult, config: FarmmapConfig, lidar_frame: F64):
     """The visual cross-date constraints (stages.season.visual_constraints): up to visual.max_keyframes of the
     date's keyframes relocalised in the parent's camera map (its relocalisation indices, newest date first, as
-    pipeline.localize answers); the date's keyframes are taken in its lidar map's frame (lidar_frame, as date_map)."""
+    pipeline.localize answers), taken back into ref_date's frame in the season by the parent's warp of it
+    (parent_warp, stages.season.DateWarp) at the time of ref_date's season keyframe nearest each answer
+    (ref_keyframes: their times (K,) and poses (K, 4, 4) in the parent's frame); the date's keyframes are taken in
+    its lidar map's frame (lidar_frame, as date_map)."""
     import cv2
 
     from pipeline.localize import reloc_indices
@@ -160,8 +190,13 @@ def _visual(parent: MapVersion, ref_date: str, T_parent_ref: F64, date: str, key
         if answer.ok:
             own.append(T_cam[i])
             prev.append(answer.T_world_cam)
-    constraints, report = visual_constraints(np.array(own).reshape(-1, 4, 4), np.array(prev).reshape(-1, 4, 4),
-                                             T_parent_ref, ref_date, date, config.season.visual)
+    prev_T = np.array(prev).reshape(-1, 4, 4)
+    ref_t, ref_T = ref_keyframes
+    near = (np.argmin(np.linalg.norm(prev_T[:, None, :2, 3] - ref_T[None, :, :2, 3], axis=2), axis=1)
+            if len(prev_T) else np.zeros(0, dtype=np.int64))
+    prev_ref = parent_warp.inverse_poses(prev_T, ref_t[near])
+    constraints, report = visual_constraints(np.array(own).reshape(-1, 4, 4), prev_ref, np.eye(4), ref_date, date,
+                                             config.season.visual)
     return constraints, {**report, "tried": int(len(pick)), "relocalised": len(own)}
 
 
@@ -175,7 +210,7 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
     Each date's frame in the season (season.json "frames") is its camera map's frame moved by lidar_frame (the
     lidar's metric scale), then scaled by the visual fit to the season; its correction (own camera map frame ->
     common) is the merge's rigid correction times that frame."""
-    from stages.season import SeasonState, merge_season
+    from stages.season import SeasonState, merge_season, season_warps
     from stages.season.types import scaled_date_map
 
     parent = base_version(store, field, date)
@@ -185,6 +220,7 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
     S = np.eye(4) if lidar_frame is None else np.asarray(lidar_frame, dtype=np.float64)
     scales: dict[str, float] = {}
     frames: dict[str, F64] = {}
+    previous_warps: dict[str, Any] = {}
     if parent is not None:
         season = parent.read_json(SEASON_JSON)
         state = SeasonState.from_dict(season["state"])
@@ -192,9 +228,14 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
         scales = {d: float(v) for d, v in season.get("scales", {}).items()}
         frames = {d: np.asarray(season["frames"][d], float) if d in season.get("frames", {}) else _scaling(scales.get(d, 1.0))
                   for d in previous_corr}  # a version from before the frames: the visual scale alone
+        rigid = {d: previous_corr[d] @ np.linalg.inv(frames[d]) for d in previous_corr}  # from its frame in the season
+        previous_warps = season_warps({k.date: k.t for k in state.keyframes}, {k.date: k.T_own for k in state.keyframes},
+                                      dict(zip(state.dates, state.poses)), bool(season.get("warp", False)), rigid,
+                                      {d for c in state.constraints for d in (c.date_a, c.date_b)})
         ref_date = state.dates[-1]
-        T_parent_ref = previous_corr[ref_date] @ np.linalg.inv(frames[ref_date])  # from its frame in the season
-        constraints, visual = _visual(parent, ref_date, T_parent_ref, date, keyframes, sfm, config, S)
+        ref_keyframes = (state.keyframes[-1].t, state.poses[-1])
+        constraints, visual = _visual(parent, ref_date, previous_warps[ref_date], ref_keyframes, date, keyframes, sfm,
+                                      config, S)
     # the date's own frame at the season's scale: the visual fit's, when it tied the date to the season
     scales[date] = float(visual["scale"]) if constraints else 1.0
     frames[date] = _scaling(scales[date]) @ S
@@ -204,7 +245,11 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
               "frames": {d: F.tolist() for d, F in frames.items()},
               "posts": 0 if dm.structure is None else len(dm.structure), **result.report}
     corrections = {d: np.asarray(C, float) @ frames[d] for d, C in result.corrections.items()}
-    return Merged(result, parent, corrections, previous_corr, report)
+    tied = {d for c in result.state.constraints for d in (c.date_a, c.date_b)}  # a date alone: its GNSS bend is noise
+    warps = season_warps(result.keyframe_t, {k.date: k.T_own for k in result.state.keyframes}, result.poses,
+                         config.season.warp, result.corrections, tied)
+    report["warp"] = config.season.warp
+    return Merged(result, parent, corrections, previous_corr, report, frames, warps, previous_warps)
 
 
 def _scaling(s: float) -> F64:
@@ -215,7 +260,9 @@ def _scaling(s: float) -> F64:
 def season_json(merged: Merged) -> dict[str, Any]:
     """season.json of the version: the state the next merge starts from (its dates in their scaled own frames),
     each date's correction (own frame -> common: a similarity, the date's scale times the merge's rigid
-    correction) and each date's scale."""
+    correction), each date's scale, and warp: the relocalisation indices and keyframes.csv were bent by the state's
+    graph (stages.season.warp; false: moved by the corrections alone), which the next merge undoes."""
     return {"state": merged.result.state.to_dict(),
             "corrections": {d: np.asarray(T).tolist() for d, T in merged.corrections.items()},
-            "scales": merged.report.get("scales", {}), "frames": merged.report.get("frames", {})}
+            "scales": merged.report.get("scales", {}), "frames": merged.report.get("frames", {}),
+            "warp": bool(merged.report.get("warp", False))}

@@ -54,6 +54,10 @@ class RelocIndex:
     meta: dict[str, Any] = field(default_factory=dict)  # how it was built (source, counts)
     _unit_descriptors: NDArray[np.float32] | None = field(default=None, repr=False)
 
+    def observations(self) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """(keyframe (M,), point (M,)) of every matchable row: keyframe k sees row point_index[m] of points_xyz."""
+        return np.repeat(np.arange(len(self.names)), np.diff(self.offsets)), np.asarray(self.point_index, np.int64)
+
     @property
     def unit_descriptors(self) -> NDArray[np.float32]:
         """(M, 128) float32 unit descriptors, computed once: the matching hot path is a matrix product with them."""
@@ -147,11 +151,14 @@ def build_reloc_index(reconstruction: pycolmap.Reconstruction, image_dir: Path, 
     )
 
 
-def moved_index(index: RelocIndex, T: NDArray[np.float64]) -> RelocIndex:
-    """The index with its keyframe centres and 3-D points moved by the rigid T (4, 4), e.g. a date's correction
-    when the seasonal merge moves that date into the common frame; descriptors are unchanged."""
-    R, t = np.asarray(T, dtype=np.float64)[:3, :3], np.asarray(T, dtype=np.float64)[:3, 3]
-    return replace(index, centres=index.centres @ R.T + t, points_xyz=index.points_xyz @ R.T + t,
+def mapped_index(index: RelocIndex, centres_T: NDArray[np.float64], points_T: NDArray[np.float64]) -> RelocIndex:
+    """The index with each keyframe centre moved by its transform centres_T (K, 4, 4) and each 3-D point by its
+    points_T (P, 4, 4), e.g. a date's warp when the seasonal merge moves that date into the common frame
+    (stages.season.warp; a rigid T is the same T for every row); descriptors are unchanged."""
+    def moved(T: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.einsum("nij,nj->ni", np.asarray(T, dtype=np.float64)[:, :3, :3], p) + np.asarray(T)[:, :3, 3]
+
+    return replace(index, centres=moved(centres_T, index.centres), points_xyz=moved(points_T, index.points_xyz),
                    _unit_descriptors=index._unit_descriptors)
 
 

@@ -5,7 +5,7 @@ CrossDateConstraint, SeasonError), register (plant-centre registration by a
 yaw x translation vote and robust ICP), posegraph (keyframes, the gtsam graph,
 LM, g2o), plants (ids across dates, growth, flags), state (what the next merge
 starts from), visual (cross-date constraints from relocalised keyframes), structure
-(posts of a G-PC), merge
+(posts of a G-PC), warp (a date's own frame -> the common one, bent as the graph bent it), merge
 (merge_season, the stage).
 """
 
@@ -18,6 +18,7 @@ from stages.season.state import SeasonState
 from stages.season.structure import post_centres
 from stages.season.types import CrossDateConstraint, DateGnss, DateMap, DatePlants, Registration, SeasonError
 from stages.season.visual import visual_constraint, visual_constraints
+from stages.season.warp import DateWarp, season_warps
 
 __all__ = [
     "CrossDateConstraint",
@@ -25,6 +26,7 @@ __all__ = [
     "DateMap",
     "DatePlantFlags",
     "DatePlants",
+    "DateWarp",
     "PlantTrack",
     "PoseGraphConfig",
     "Registration",
@@ -41,6 +43,7 @@ __all__ = [
     "merge_season",
     "post_centres",
     "register_centres",
+    "season_warps",
     "visual_constraint",
     "visual_constraints",
     "write_posegraph",

@@ -240,3 +240,11 @@ class SeasonConfig(BaseModel):
     tracks: TrackConfig = Field(default_factory=TrackConfig, description="Plant ids across dates.")
     visual: VisualConfig = Field(default_factory=VisualConfig, description="Cross-date constraints from relocalisation.")
     structure: StructureConfig = Field(default_factory=StructureConfig, description="Posts of the G-PC as anchors.")
+    warp: bool = Field(
+        True,
+        description="A date's relocalisation index and keyframes enter the merged map bent as the season graph bent "
+                    "its keyframes (stages.season.warp: each keyframe by the graph's correction at its time, each "
+                    "3-D point by its observers'); False: moved by the date's rigid correction alone. Three demo "
+                    "dates (2018-05-04, 05-15, 07-08): merged-map query error max 6.54 / 2.10 / 0.24 cm rigid, "
+                    "0.62 / 0.43 / 0.19 cm warped. Grids, the G-PC and plants move rigidly.",
+    )
