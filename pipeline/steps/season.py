@@ -229,9 +229,7 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
         frames = {d: np.asarray(season["frames"][d], float) if d in season.get("frames", {}) else _scaling(scales.get(d, 1.0))
                   for d in previous_corr}  # a version from before the frames: the visual scale alone
         rigid = {d: previous_corr[d] @ np.linalg.inv(frames[d]) for d in previous_corr}  # from its frame in the season
-        previous_warps = season_warps({k.date: k.t for k in state.keyframes}, {k.date: k.T_own for k in state.keyframes},
-                                      dict(zip(state.dates, state.poses)), bool(season.get("warp", False)), rigid,
-                                      {d for c in state.constraints for d in (c.date_a, c.date_b)})
+        previous_warps = season_warps(state, bool(season.get("warp", False)), rigid)
         ref_date = state.dates[-1]
         ref_keyframes = (state.keyframes[-1].t, state.poses[-1])
         constraints, visual = _visual(parent, ref_date, previous_warps[ref_date], ref_keyframes, date, keyframes, sfm,
@@ -245,9 +243,7 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
               "frames": {d: F.tolist() for d, F in frames.items()},
               "posts": 0 if dm.structure is None else len(dm.structure), **result.report}
     corrections = {d: np.asarray(C, float) @ frames[d] for d, C in result.corrections.items()}
-    tied = {d for c in result.state.constraints for d in (c.date_a, c.date_b)}  # a date alone: its GNSS bend is noise
-    warps = season_warps(result.keyframe_t, {k.date: k.T_own for k in result.state.keyframes}, result.poses,
-                         config.season.warp, result.corrections, tied)
+    warps = season_warps(result.state, config.season.warp, result.corrections)
     report["warp"] = config.season.warp
     return Merged(result, parent, corrections, previous_corr, report, frames, warps, previous_warps)
 

@@ -27,10 +27,14 @@ warp, the two-date season's 2018-05-04 queries (21 of 22 answered from
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from stages.season.types import F64
+
+if TYPE_CHECKING:
+    from stages.season.state import SeasonState
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,10 +97,10 @@ def _applied(A: F64, T: F64) -> F64:
     return out
 
 
-def season_warps(t: dict[str, F64], T_own: dict[str, F64], T_opt: dict[str, F64], warp: bool,
-                 rigid: dict[str, F64], tied: set[str]) -> dict[str, DateWarp]:
-    """Each date's warp from its keyframes (times, own poses, optimised). A date no cross-date constraint ties
-    (tied: those that are), and every date when warp is False, takes its rigid correction (rigid[date]): alone,
-    what bends it in the graph is its own GNSS, whose noise would only bend a map that is right."""
-    return {d: DateWarp.of(t[d], T_own[d], T_opt[d]) if warp and d in tied else DateWarp.rigid(rigid[d])
-            for d in T_own}
+def season_warps(state: SeasonState, warp: bool, rigid: dict[str, F64]) -> dict[str, DateWarp]:
+    """Each date's warp from the state's keyframes (times, own poses) and optimised poses. A date no cross-date
+    constraint of the state ties, and every date when warp is False, takes its rigid correction (rigid[date]):
+    alone, what bends it in the graph is its own GNSS, whose noise would only bend a map that is right."""
+    tied = {d for c in state.constraints for d in (c.date_a, c.date_b)}
+    return {kf.date: DateWarp.of(kf.t, kf.T_own, T) if warp and kf.date in tied else DateWarp.rigid(rigid[kf.date])
+            for kf, T in zip(state.keyframes, state.poses)}

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from stages.season import DateWarp, season_warps
+from stages.season import CrossDateConstraint, DateWarp, SeasonState, season_warps
 from stages.season.geometry import apply, pose
-from stages.season.posegraph import rigid_correction
+from stages.season.posegraph import Keyframes, rigid_correction
 
 
 def _rz(a: float) -> np.ndarray:
@@ -74,11 +74,14 @@ def test_outside_the_keyframes_the_end_ones_hold_and_a_rigid_warp_is_its_correct
     moved = rigid.poses(T, t[:5])
     np.testing.assert_allclose(moved[:, :3, 3], apply(C, T[:, :3, 3]), atol=1e-12)
     np.testing.assert_allclose(moved[:, :3, :3], _rz(0.3) @ T[:, :3, :3], atol=1e-12)
-    for warp_on, tied in ((False, {"d"}), (True, set())):  # warp off, or a date no other date is tied to: rigid
-        warps = season_warps({"d": t}, {"d": T_own}, {"d": _bent(t, T_own)}, warp_on, {"d": C}, tied)
-        np.testing.assert_allclose(warps["d"].at(t[:3]), np.broadcast_to(C, (3, 4, 4)))
-    bent = season_warps({"d": t}, {"d": T_own}, {"d": _bent(t, T_own)}, True, {"d": C}, {"d"})["d"]
-    np.testing.assert_allclose(bent.poses(T_own, t), _bent(t, T_own), atol=1e-9)
+    kfs = tuple(Keyframes(d, t, T_own, np.full((len(t), 3), np.nan), np.full((len(t), 3), np.nan)) for d in "ab")
+    tie = CrossDateConstraint("a", "b", np.eye(4), np.eye(6), np.zeros(3), "visual")
+    bent = _bent(t, T_own)
+    for warp_on, ties in ((False, (tie,)), (True, ())):  # warp off, or a date no other date is tied to: rigid
+        warps = season_warps(SeasonState(kfs, constraints=ties, poses=(bent, bent)), warp_on, {"a": C, "b": C})
+        np.testing.assert_allclose(warps["a"].at(t[:3]), np.broadcast_to(C, (3, 4, 4)))
+    warps = season_warps(SeasonState(kfs, constraints=(tie,), poses=(bent, bent)), True, {"a": C, "b": C})
+    np.testing.assert_allclose(warps["b"].poses(T_own, t), bent, atol=1e-9)
     # a later merge moves what the parent's warp placed to where its own warp places it
     before, after = DateWarp.of(t, T_own, _bent(t, T_own)), DateWarp.of(t, T_own, T_own)
     np.testing.assert_allclose(after.poses(before.inverse_poses(before.poses(T_own, t), t), t), T_own, atol=1e-9)
