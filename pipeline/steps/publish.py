@@ -198,7 +198,8 @@ def _moved_camera_rows(rows: list[dict[str, str]],
 def _warped_index(index: Any, times: dict[str, float], merged: Any, date: str, earlier: bool) -> Any:
     """A relocalisation index (stages.reloc.RelocIndex) of the date moved by the merge (Merged.index_moves): its
     keyframe centres at their times, each 3-D point by the keyframes that observe it. times: keyframe name -> t."""
-    from stages.reloc import mapped_index
+    from stages.reloc import moved_index
+    from stages.season.geometry import apply
 
     missing = [n for n in index.names if n not in times]
     if missing:
@@ -207,7 +208,7 @@ def _warped_index(index: Any, times: dict[str, float], merged: Any, date: str, e
     t = np.array([times[n] for n in index.names])
     observer, point = index.observations()
     centres_T, points_T = merged.index_moves(date, t, observer, point, len(index.points_xyz), earlier)
-    return mapped_index(index, centres_T, points_T)
+    return moved_index(index, apply(centres_T, index.centres), apply(points_T, index.points_xyz))
 
 
 def _write_grids(grids: dict[str, Any], folder: Path, frame: Any, destinations: Any = None, full: bool = True) -> None:

@@ -151,15 +151,11 @@ def build_reloc_index(reconstruction: pycolmap.Reconstruction, image_dir: Path, 
     )
 
 
-def mapped_index(index: RelocIndex, centres_T: NDArray[np.float64], points_T: NDArray[np.float64]) -> RelocIndex:
-    """The index with each keyframe centre moved by its transform centres_T (K, 4, 4) and each 3-D point by its
-    points_T (P, 4, 4), e.g. a date's warp when the seasonal merge moves that date into the common frame
-    (stages.season.warp; a rigid T is the same T for every row); descriptors are unchanged."""
-    def moved(T: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.einsum("nij,nj->ni", np.asarray(T, dtype=np.float64)[:, :3, :3], p) + np.asarray(T)[:, :3, 3]
-
-    return replace(index, centres=moved(centres_T, index.centres), points_xyz=moved(points_T, index.points_xyz),
-                   _unit_descriptors=index._unit_descriptors)
+def moved_index(index: RelocIndex, centres: NDArray[np.float64], points_xyz: NDArray[np.float64]) -> RelocIndex:
+    """The index with its keyframe centres (K, 3) and 3-D points (P, 3) at new positions, e.g. where the seasonal
+    merge puts that date in the common frame (stages.season.warp); descriptors are unchanged."""
+    return replace(index, centres=np.asarray(centres, dtype=np.float64),
+                   points_xyz=np.asarray(points_xyz, dtype=np.float64), _unit_descriptors=index._unit_descriptors)
 
 
 def save_index(index: RelocIndex, folder: Path) -> Path:

@@ -36,7 +36,9 @@ def inv(T: F64) -> F64:
 
 
 def apply(T: F64, p: F64) -> F64:
-    """Points (N, 3) moved by T (4, 4)."""
+    """Points (N, 3) moved by one T (4, 4), or each by its own T (N, 4, 4)."""
+    if T.ndim == 3:
+        return np.einsum("nij,nj->ni", T[:, :3, :3], p) + T[:, :3, 3]
     return p @ T[:3, :3].T + T[:3, 3]
 
 

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from stages.season.geometry import apply
 from stages.season.types import F64
 
 if TYPE_CHECKING:
@@ -89,7 +90,7 @@ def _applied(A: F64, T: F64) -> F64:
     """Poses T (N, 4, 4) moved by the transforms A (N, 4, 4): positions by A, rotations by A's nearest rotation."""
     T = np.asarray(T, dtype=np.float64).reshape(-1, 4, 4)
     out = T.copy()
-    out[:, :3, 3] = np.einsum("nij,nj->ni", A[:, :3, :3], T[:, :3, 3]) + A[:, :3, 3]
+    out[:, :3, 3] = apply(A, T[:, :3, 3])
     U, _, Vt = np.linalg.svd(A[:, :3, :3])  # a similarity's scale divided out, a blend's skew projected away
     D = np.ones((len(A), 3))
     D[:, 2] = np.sign(np.linalg.det(U @ Vt))

@@ -10,7 +10,7 @@ from reloc_synthetic import camera, level_camera, scene
 
 from pipeline.errors import InputError
 from pipeline.types import Calibration
-from stages.reloc import (RelocConfig, RelocError, Relocalizer, load_index, localize_features_in_order, mapped_index,
+from stages.reloc import (RelocConfig, RelocError, Relocalizer, load_index, localize_features_in_order, moved_index,
                           query_camera, save_index, yaw_deg)
 from stages.reloc.retrieval import retrieve, thumbnail, vlad
 
@@ -150,7 +150,7 @@ def test_query_camera_from_calibration_camera_or_map() -> None:
         Relocalizer(s.index, RelocConfig(), points=pycolmap.Reconstruction())
 
 
-def test_a_mapped_index_answers_in_the_moved_frame() -> None:
+def test_a_moved_index_answers_in_the_moved_frame() -> None:
     s = scene(seed=2)
     a = np.radians(30.0)
     T = np.eye(4)
@@ -158,8 +158,7 @@ def test_a_mapped_index_answers_in_the_moved_frame() -> None:
     T[:3, 3] = [12.0, -3.0, 0.5]
     xy, desc = s.query(level_camera(95.0), np.array([2.3, 0.2, 1.0]))
     before = Relocalizer(s.index, RelocConfig()).localize_features(xy, desc, camera())
-    moved = mapped_index(s.index, np.broadcast_to(T, (len(s.index.names), 4, 4)),
-                         np.broadcast_to(T, (len(s.index.points_xyz), 4, 4)))
+    moved = moved_index(s.index, s.index.centres @ T[:3, :3].T + T[:3, 3], s.index.points_xyz @ T[:3, :3].T + T[:3, 3])
     after = Relocalizer(moved, RelocConfig()).localize_features(xy, desc, camera())
     assert before.ok and after.ok
     np.testing.assert_allclose(after.T_world_cam, T @ before.T_world_cam, atol=1e-6)
