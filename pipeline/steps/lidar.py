@@ -153,7 +153,9 @@ def built_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm:
 def camera_to_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult) -> F64:
     """The similarity (4, 4) that takes the date's camera map frame to its lidar map's: the scale the lidar
     trajectory applied to its camera anchors, about their centre (stages.trajectory.scale; identity when none was
-    applied, or there is no lidar trajectory in the work area for this config)."""
+    applied, or there is no lidar trajectory in the work area for this config). The lidar trajectory's further
+    stretch across the lanes and bend along them (report `scale_lanes`: a few tenths of a percent, a few mm) are not
+    a similarity and stay between the two maps: the camera map's products are placed by the similarity."""
     S = np.eye(4)
     trajectory = ref.work().result("trajectory", trajectory_key(config, ingest, sfm))
     if trajectory is None:
@@ -255,6 +257,18 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         on_structure = refine_on_structure(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(),
                                            Trajectory(t_out, T_out), rig, config.trajectory.structure_refine)
         T_out, structure_report = on_structure.T_world_base, on_structure.report
+    lanes_crisp_report = None
+    if crisp and fused.report.get("camera_anchored") and (config.trajectory.scale.across or config.trajectory.scale.bend):
+        # the lanes' spacing and straightness, which neither the first scale nor the refinements see, on the finished
+        # trajectory
+        from stages.trajectory.scale import crisp_lanes
+
+        centre = np.asarray(fused.report.get("camera_scale_centre", T_out[:, :3, 3].mean(axis=0)), float)
+        lanes_crisp = crisp_lanes(open_survey(ref.path, config.validate_, validate=False).iter_sweeps(),
+                                  Trajectory(t_out, T_out), rig, config.trajectory.scale,
+                                  config.trajectory.fusion.camera_scale_max_change, centre)
+        lanes_crisp_report = lanes_crisp.report
+        T_out = lanes_crisp.applied(T_out, centre)
     P, q = T_out[:, :3, 3], _quat_wxyz(T_out[:, :3, :3])
     with work.writing("trajectory", key, config.trajectory) as out:
         write_csv(out / "trajectory.csv", TRAJECTORY_HEADER,
@@ -266,7 +280,7 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
                   "camera_keyframes": 0 if camera is None else len(camera),
                   "n_keys": len(keys), "n_wheel": 0 if wheel is None else len(wheel.t), "n_gnss": 0 if gnss is None else len(gnss),
                   "lidar": None if lidar is None else lidar.report, "fusion": fused.report, "g2o": g2o,
-                  "scale": scale_report, "lanes": lanes_report, "ground_refine": ground_report,
+                  "scale": scale_report, "scale_lanes": lanes_crisp_report, "lanes": lanes_report, "ground_refine": ground_report,
                   "structure_refine": structure_report}
         write_report(out, report, started)
     return work.result("trajectory", key)

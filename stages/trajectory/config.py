@@ -493,6 +493,29 @@ class ScaleConfig(StructureSampleConfig):
         0.02, ge=0, description="The occupancy 1 % of scale away from the minimum must exceed the minimum's by at "
                                 "least this fraction; a flatter curve (too little structure) leaves the scale alone.")
     min_structure_points: int = Field(20_000, ge=1, description="With fewer structure points the scale is left alone.")
+    across: bool = Field(
+        True,
+        description="Then stretch the finished trajectory across the lanes by the scale at which its lidar map is "
+                    "crispest there (stages.trajectory.scale.crisp_lanes): the camera map's lane spacing is off on "
+                    "its own (2018-05-04: lanes 1 and 3 17 mm too close after every refinement; found 1.0031), "
+                    "which the along-track smear of the first search cannot see. The camera map moves into the "
+                    "lidar map's frame by the first (similarity) scale alone.",
+    )
+    bend: bool = Field(
+        True,
+        description="Then bend the finished trajectory by the curvature along the lanes at which its lidar map is "
+                    "crispest (crisp_lanes): a map bent as a whole, its heading turning steadily along every lane "
+                    "(2018-05-04: 0.017 deg/m, the camera map's), is consistent with itself at short range, which "
+                    "is all the lane registration and the structure refinement compare, but not across a plant "
+                    "seen from 12 m ahead and from beside it.",
+    )
+    lanes_rounds: int = Field(
+        2, ge=1, le=4, description="Rounds of the across and bend searches, each on the map the other corrected (a "
+                                   "bend alone misleads the first across search: 0.9965 in the test scene).")
+    bend_length_m: float = Field(
+        10.0, gt=0, description="The bend is searched as (scale - 1) / bend_length_m rad/m: with the scale search's "
+                                "steps, +-max_change / bend_length_m (0.005 rad/m) at 2.5e-5 rad/m.",
+    )
 
 
 class TrajectoryConfig(BaseModel):

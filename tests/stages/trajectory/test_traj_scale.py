@@ -1,6 +1,7 @@
 """crisp_scale: a trajectory whose positions are 1.3 % short (a camera map at the wheel odometry's scale) smears
 every plant the spinning lidar sees from behind and ahead; the scale at which the map is crispest is the metric one.
-A bare field (nothing above the soil) cannot tell, and says so."""
+Lanes placed too close together double the row seen from both; the scale across the lanes at which it is crispest
+is the metric one too. A bare field (nothing above the soil) cannot tell, and says so."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pipeline.types import Rig, SensorMount, Sweep
 from stages.trajectory import fuse_trajectory, se3
 from stages.trajectory.camera import camera_base_trajectory, keys_with_keyframes
 from stages.trajectory.config import ScaleConfig, TrajectoryConfig
-from stages.trajectory.scale import crisp_scale
+from stages.trajectory.scale import ScaleEstimate, crisp_lanes, crisp_scale, lane_axis
 
 T_TOP = rpy(0, 0, 0, (0.1, 0.0, 1.45))  # the demo rig's spinning lidar
 PATH = Serpentine(lanes=2, length=8.0, spacing=2.0, speed=0.8)
@@ -28,6 +29,14 @@ def _scaled(T: np.ndarray, s: float) -> np.ndarray:
     out = T.copy()
     c = T[:, :3, 3].mean(axis=0)
     out[:, :3, 3] = c + s * (T[:, :3, 3] - c)
+    return out
+
+
+def _squeezed(T: np.ndarray, across: float) -> np.ndarray:
+    """Positions scaled by `across` along y (across the lanes) about their centre."""
+    out = T.copy()
+    c = T[:, 1, 3].mean()
+    out[:, 1, 3] = c + across * (T[:, 1, 3] - c)
     return out
 
 
@@ -65,6 +74,69 @@ def test_the_metric_scale_is_where_the_lidar_map_is_crispest(sweeps: list[Sweep]
     right = crisp_scale(sweeps, _Poses(t, PATH.T_world_base(t)), _rig(), ScaleConfig(min_structure_points=2000),
                         max_change=0.05)
     assert right.scale == pytest.approx(1.0, abs=0.0015), right.report
+
+
+def test_lanes_too_close_together_are_moved_apart_by_the_scale_across_them(sweeps: list[Sweep]) -> None:
+    """The two lanes 1 % closer than they are (2 cm over 2 m): the row between them doubled. The scale across the
+    lanes at which the map is crispest is 1 / 0.99, and applied it puts the lanes back; the truth gives 1."""
+    t = np.arange(0.0, PATH.duration, 0.05)
+    squeezed = _squeezed(PATH.T_world_base(t), 0.99)
+    centre = squeezed[:, :3, 3].mean(axis=0)
+    est = crisp_lanes(sweeps, _Poses(t, squeezed), _rig(), ScaleConfig(min_structure_points=2000, bend=False),
+                      max_change=0.05, centre=centre)
+    assert est.across_axis is not None and abs(est.across_axis[1]) == pytest.approx(1.0, abs=1e-3), est.report
+    assert est.across == pytest.approx(1 / 0.99, abs=0.002), est.report
+    assert est.report["across"]["rounds"][0]["contrast"] > 0.02 and est.bend is None and "bend" not in est.report
+    back = est.applied(squeezed, centre)
+    assert np.abs(back[:, :3, 3] - PATH.T_world_base(t)[:, :3, 3]).max() < 0.004  # 2 m apart again (within 2 mm/m)
+    assert np.allclose(back[:, :3, :3], squeezed[:, :3, :3])  # headings untouched
+    truth = PATH.T_world_base(t)
+    right = crisp_lanes(sweeps, _Poses(t, truth), _rig(), ScaleConfig(min_structure_points=2000),
+                        max_change=0.05, centre=truth[:, :3, 3].mean(axis=0))
+    assert right.across == pytest.approx(1.0, abs=0.002), right.report
+    assert right.bend == pytest.approx(0.0, abs=2e-4), right.report  # straight lanes stay straight
+
+
+def test_a_bent_map_is_straightened_by_the_bend_at_which_it_is_crispest(sweeps: list[Sweep]) -> None:
+    """The lanes bent by 1.5e-3 rad/m (heading 0.34 deg off at the lane ends, the positions following it: 12 mm
+    across there): consistent at short range, smeared across a plant seen from ahead and beside. The bend found
+    undoes it, and the poses come back to the truth."""
+    t = np.arange(0.0, PATH.duration, 0.05)
+    truth = PATH.T_world_base(t)
+    centre = truth[:, :3, 3].mean(axis=0)
+    bent = ScaleEstimate(1.0, {}, None, (0.0, 1.0), 1.5e-3).applied(truth, centre)
+    assert np.abs(bent[:, 1, 3] - truth[:, 1, 3]).max() > 0.01
+    est = crisp_lanes(sweeps, _Poses(t, bent), _rig(), ScaleConfig(min_structure_points=2000), max_change=0.05,
+                      centre=centre)
+    assert est.bend == pytest.approx(-1.5e-3, abs=3e-4), est.report
+    assert est.across == pytest.approx(1.0, abs=0.002), est.report
+    back = est.applied(bent, centre)
+    assert np.abs(back[:, :3, 3] - truth[:, :3, 3]).max() < 0.004
+    yaw = np.arctan2(back[:, 1, 0], back[:, 0, 0]) - np.arctan2(truth[:, 1, 0], truth[:, 0, 0])
+    assert np.degrees(np.abs(np.angle(np.exp(1j * yaw)))).max() < 0.1
+
+
+def test_a_single_lane_has_no_lever_across() -> None:
+    """One straight lane: scaling across it moves nothing, so the curve is flat and the scale is left alone."""
+    t = np.arange(0.0, 8.0 / PATH.speed, 0.05)  # the first lane only
+    scene = Scene(ground=True, spheres=np.array([[x, y, 0.08, 0.08] for y in (-1.0, 1.0) for x in np.arange(0.4, 8.0, 0.5)]))
+    rng = np.random.default_rng(3)
+    sweeps = [Sweep(float(t0), "lidar_top", "cloud",
+                    *spinning_sweep(scene, PATH.T_world_base, T_TOP, float(t0), az_step_deg=1.0, noise_m=0.01, rng=rng))
+              for t0 in np.arange(0.0, t[-1] - 0.1, 0.1)]
+    T = PATH.T_world_base(t)
+    est = crisp_lanes(sweeps, _Poses(t, T), _rig(), ScaleConfig(min_structure_points=100, bend=False),
+                      max_change=0.05, centre=T[:, :3, 3].mean(axis=0))
+    assert est.across is None and all("reason" in r for r in est.report["across"]["rounds"]), est.report
+    assert np.allclose(est.applied(T, T[:, :3, 3].mean(axis=0)), T)
+
+
+def test_the_lane_axis_is_across_the_travel_whichever_way_a_lane_is_driven() -> None:
+    xy = PATH.T_world_base(np.arange(0.0, PATH.duration, 0.1))[:, :2, 3]
+    assert np.abs(lane_axis(xy)) == pytest.approx([0.0, 1.0], abs=0.01)
+    turned = xy @ np.array([[np.cos(0.5), np.sin(0.5)], [-np.sin(0.5), np.cos(0.5)]])  # the field turned 0.5 rad
+    axis = lane_axis(turned)
+    assert abs(axis @ np.array([np.cos(0.5), np.sin(0.5)])) < 0.01  # still perpendicular to the lanes
 
 
 def test_a_bare_field_leaves_the_scale_alone() -> None:
