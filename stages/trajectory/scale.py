@@ -255,16 +255,14 @@ def crisp_lanes(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, confi
         offset = np.zeros_like(p)
         if mode == "across":  # x + (k - 1) offset: the component across scaled by k
             offset[:, :2] = np.outer(p[:, :2] @ axis, axis)
-            unit = 1.0
         else:  # x + (s - 1) offset = the bend (s - 1) / L: heading turned, position moved across
             L = config.bend_length_m
             along = p[:, :2] @ _along(axis)
             v = x[:, :2] - p[:, :2]
             offset[:, :2] = (np.outer(0.5 * along * along, axis) + along[:, None] * np.column_stack([-v[:, 1], v[:, 0]])) / L
-            unit = 1.0 / L
         sub: dict[str, Any] = {}
         best, why = _crispest(lambda s: occupancy(x, offset, s, config.voxel_m), config, max_change, sub)
-        step = None if best is None else (best if mode == "across" else (best - 1.0) * unit)
+        step = None if best is None else (best if mode == "across" else (best - 1.0) / config.bend_length_m)
         if step is not None:  # the rounds compose: scales multiply, curvatures add
             before = found[mode]
             found[mode] = step if before is None else (before * step if mode == "across" else before + step)
