@@ -71,6 +71,7 @@ from pipeline.types import Rig, Sweep
 from stages.trajectory.config import ScaleConfig
 from stages.trajectory.ground import sample_points
 from stages.trajectory.pushbroom import TimedPoses
+from stages.trajectory.se3 import pose2
 
 F64 = NDArray[np.float64]
 
@@ -107,10 +108,8 @@ class ScaleEstimate:
             u = np.asarray(self.across_axis, np.float64)
             s = (out[:, :2, 3] - centre[:2]) @ _along(u)
             out[:, :2, 3] += np.outer(0.5 * self.bend * s * s, u)
-            c, w = np.cos(self.bend * s), np.sin(self.bend * s)
-            Rz = np.zeros((len(s), 3, 3))
-            Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -w, w, c, 1.0
-            out[:, :3, :3] = Rz @ out[:, :3, :3]
+            zero = np.zeros_like(s)
+            out[:, :3, :3] = pose2(zero, zero, self.bend * s)[:, :3, :3] @ out[:, :3, :3]
         return out
 
 
