@@ -364,7 +364,8 @@ def plants_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, gpc:
     report: dict[str, object] = {}
     with np.load(gpc.path / "ground.npz") as z:
         path_xy = z["path_xy"] if "path_xy" in z.files else None
-    plants = detect_plants(load_gpc(gpc), config.plants, report, path_xy=path_xy)
+    voxel_m = float(gpc.report().get("voxel_size_m", 0.0))  # the G-PC's own (it may be chosen from the data)
+    plants = detect_plants(load_gpc(gpc), config.plants, report, path_xy=path_xy, voxel_m=voxel_m)
     frame = _frame(ingest)
     with work.writing("plants", key, config.plants) as out:
         write_plants_csv(plants, out / "plants.csv", ref.date)

@@ -73,6 +73,13 @@ class PlantsConfig(BaseModel):
         description="Clusters taller than this many times their radius are not plants (marker posts, poles, the "
         "ends of walls); a young bean seen only above the soil band measures up to ~3.5.",
     )
+    slender_min_height_m: float = Field(
+        0.15,
+        ge=0,
+        description="max_height_to_radius judges only clusters at least this tall: a post or a wall's end stands "
+        "tall, while a young plant seen by one lidar kind alone can measure a sliver's radius (2018-05-04, the "
+        "3-D lidar alone: 6-7 cm tall beans at 1 cm).",
+    )
     cluster_eps_m: float = Field(
         0.05,
         gt=0,
@@ -101,7 +108,11 @@ class PlantsConfig(BaseModel):
         "this radius (its distance-transform peak) to seed a plant; min_radius_m judges the grown plant.",
     )
     min_radius_m: float = Field(
-        0.02, gt=0, description="Plants whose measured radius R (after growth) is smaller are specks of noise or weeds."
+        0.005,
+        gt=0,
+        description="Plants whose measured radius R (after growth, before the voxel's share) is smaller are specks "
+        "of noise. A young plant seen by one lidar kind alone can measure 1 cm (2018-05-04: the 3-D lidar sees 6-7 cm "
+        "beans 1 m from its path only at their tops); at 2 cm, 21 of its 83 plants were dropped.",
     )
     footprint_cell_m: float = Field(
         0.01, gt=0, description="Raster cell of a group's footprint (its points' xy), on which the plants are counted."
@@ -185,6 +196,14 @@ class PlantsConfig(BaseModel):
     )
     top_quantile: float = Field(
         0.995, gt=0.5, le=1, description="Plant top = this quantile of its points' z (robust to a stray point)."
+    )
+    radius_voxel_fraction: float = Field(
+        0.5,
+        ge=0,
+        le=1,
+        description="R is grown by this fraction of the G-PC's voxel: a voxel grid keeps the centroid of the points "
+        "in each voxel, so the outermost points of a plant lie inside its outline, up to a voxel (the demo "
+        "season, 2.35 cm voxels: R came out 0.9-1.5 cm small on every date, and 2.1 cm with the 3-D lidar alone).",
     )
     radius_quantile: float = Field(
         1.0,

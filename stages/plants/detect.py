@@ -29,10 +29,14 @@ its Gazebo rows). Here k comes from the data:
 4. each plant grows by the weaker points (over `grow_sigmas` sigma, chained to
    it, within `grow_max_m` of its circle, in its power cell): its lower leaves
    under the detection threshold count for R;
-5. what is not a plant is dropped: taller than `max_height_m` or than
-   `max_height_to_radius` R (marker posts, walls), no top out of the soil band
-   round it or R under `min_radius_m` (specks of the band), or standing where
-   the ground model is steeper than `max_ground_slope` (a ditch's bank).
+5. what is not a plant is dropped: taller than `max_height_m`, or at least
+   `slender_min_height_m` tall and taller than `max_height_to_radius` R (marker
+   posts, walls: a young plant seen at its top alone is slender but short), no
+   top out of the soil band round it or R under `min_radius_m` (specks of the
+   band), or standing where the ground model is steeper than
+   `max_ground_slope` (a ditch's bank);
+6. R is grown by `radius_voxel_fraction` of the G-PC's voxel: a voxel grid
+   keeps centroids, inside the plant's outline.
 
 Centre: a lidar on one side of the row samples the near side of a plant
 densely and the far side sparsely, so the centroid of the points (the seed's
@@ -431,11 +435,12 @@ def _ground_slope(gpc: GpcLike, xy: NDArray[np.float64], step: float) -> NDArray
 
 
 def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | None = None,
-                  path_xy: NDArray[np.float64] | None = None) -> list[Plant]:
+                  path_xy: NDArray[np.float64] | None = None, voxel_m: float = 0.0) -> list[Plant]:
     """Plants of a G-PC, in row order with ids p0001...; fills `report` (counts, timings) when given.
 
     path_xy (K, 2): where the platform drove (field ENU); plants farther than `max_path_distance_m` from it are
-    dropped (None: no such rule)."""
+    dropped (None: no such rule). voxel_m: the voxel the G-PC was down-sampled with (0: none); each R is grown
+    by `radius_voxel_fraction` of it."""
     t0 = time.perf_counter()
     all_pts = gpc.points
     hag = all_pts[:, 2] - gpc.ground_height_at(all_pts[:, :2]) if len(all_pts) else np.zeros(0)
@@ -493,7 +498,8 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         radius = float(np.quantile(d, config.radius_quantile)) if config.radius_quantile < 1 else r
         core = d <= config.height_core_fraction * radius  # a touching neighbour's taller edge is not this top
         height = float(np.quantile(p[core, 2] if core.sum() >= 3 else p[:, 2], config.top_quantile) - zg)
-        if height > config.max_height_m or height > config.max_height_to_radius * radius:  # posts, walls
+        slender = height >= config.slender_min_height_m and height > config.max_height_to_radius * radius
+        if height > config.max_height_m or slender:  # posts, walls
             n_slender += 1
             continue
         if height < thr_at[i] or radius < config.min_radius_m:  # no top out of the soil band round it; a speck
@@ -502,6 +508,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         if slope[i] > config.max_ground_slope:  # a bank (the ditch's): the ground model is not the soil there
             n_steep += 1
             continue
+        radius += config.radius_voxel_fraction * voxel_m  # the outline, not the outermost voxel centroids
         axis = c  # the enveloping cylinder's: R and the cone are measured about it
         if both[i]:  # its row seen evenly from both sides: the centroid, which an irregular outline does not move
             c = p[:, :2].mean(axis=0)

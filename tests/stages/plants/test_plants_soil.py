@@ -158,3 +158,58 @@ def test_a_tall_post_is_dropped_by_height_alone() -> None:
     report: dict[str, object] = {}
     assert detect_plants(gpc, PlantsConfig(max_height_to_radius=100.0), report) == []
     assert report["n_slender_dropped"] == 1
+
+
+def _voxel_centroids(p: np.ndarray, voxel: float) -> np.ndarray:
+    """What a voxel grid keeps of a cloud (N, 3): the centroid of the points in each voxel (open3d's rule)."""
+    _, inv = np.unique(np.floor(p / voxel).astype(np.int64), axis=0, return_inverse=True)
+    inv = inv.ravel()
+    return np.stack([np.bincount(inv, weights=p[:, k]) for k in range(3)], axis=1) / np.bincount(inv)[:, None]
+
+
+def test_the_radius_is_measured_to_the_outline_of_a_voxelised_plant() -> None:
+    """A voxel grid keeps each voxel's centroid, so the outermost points of a plant lie inside its outline: R
+    grown by half the voxel (radius_voxel_fraction) comes back to the truth; without it R comes out short."""
+    voxel = 0.0235
+    gpc, truth = _scene(YOUNG, seed=7)
+    plant = ~gpc.is_ground & (np.abs(gpc.points[:, 2]) > 0.03)
+    for x, y, r, _ in YOUNG:  # each dome's points (the soil band's upper half kept as it is)
+        plant |= np.hypot(gpc.points[:, 0] - x, gpc.points[:, 1] - y) <= r + 0.01
+    plant &= ~gpc.is_ground
+    pts = np.concatenate([gpc.points[~plant], _voxel_centroids(gpc.points[plant], voxel)])
+    ground = np.concatenate([gpc.is_ground[~plant], np.zeros(len(pts) - int((~plant).sum()), bool)])
+    cloud = Gpc(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), ground, gpc.ground)
+
+    def radius_errors(voxel_m: float) -> np.ndarray:
+        plants = detect_plants(cloud, PlantsConfig(), voxel_m=voxel_m)
+        pairs = match_plants(plants, truth, MATCH_RADIUS_M)
+        assert len(pairs) == len(truth)
+        return np.array([plants[i].radius_m - truth[j].radius_m for i, j, _ in pairs])
+
+    raw, grown = radius_errors(0.0), radius_errors(voxel)
+    print(f"\nsigned R error (cm): raw {raw.mean() * 100:+.2f}, grown {grown.mean() * 100:+.2f}")
+    assert raw.mean() < -0.004  # short by a good part of a voxel
+    assert abs(grown.mean()) < abs(raw.mean()) and np.median(np.abs(grown)) < np.median(np.abs(raw))
+    assert np.allclose(grown - raw, 0.5 * voxel)
+
+
+def test_a_young_plant_seen_only_at_its_top_is_a_plant() -> None:
+    """One lidar kind alone can see a young plant 1 m from its path only at its top: a few points within 1 cm of
+    the stem, 6-7 cm up, slender by max_height_to_radius. Below slender_min_height_m that test does not apply
+    (posts stand tall: 1.4 m marker posts are still dropped, test above), nor does a 2 cm floor on R."""
+    rng = np.random.default_rng(11)
+    gpc, _ = _scene([], seed=11)
+    tops = []
+    truth = []
+    for k, (x, y) in enumerate(((1.0, 1.0), (2.0, 1.0), (3.0, 2.0))):
+        a = rng.uniform(0, 2 * np.pi, 14)
+        rr = 0.012 * np.sqrt(rng.uniform(0.2, 1, 14))
+        tops.append(np.column_stack([x + rr * np.cos(a), y + rr * np.sin(a), rng.uniform(0.05, 0.065, 14)]))
+        truth.append(GtPlant(f"t{k}", x, y, 0.043, 0.065, "bean"))
+    pts = np.concatenate([gpc.points, *tops])
+    ground = np.concatenate([gpc.is_ground, np.zeros(sum(len(t) for t in tops), bool)])
+    cloud = Gpc(pts, np.tile([0.0, 0.0, 1.0], (len(pts), 1)), ground, gpc.ground)
+    found = evaluate_plants(detect_plants(cloud, PlantsConfig()), truth, MATCH_RADIUS_M)
+    assert found["plant_f1"] == 1.0
+    old = PlantsConfig(slender_min_height_m=0.0, min_radius_m=0.02)  # the rules before: every one dropped
+    assert detect_plants(cloud, old) == []
