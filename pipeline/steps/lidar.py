@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from pipeline.artefacts import StageResult, stage_key, write_report
 from pipeline.config import FarmmapConfig
+from pipeline.errors import InputError
 from pipeline.steps.common import SurveyRef, field_of, gnss_fixes, read_csv, write_csv
 from pipeline.survey import open_survey
 from pipeline.types import Rig, SensorMount, Trajectory
@@ -316,10 +317,15 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
         return done
     started = time.perf_counter()
     survey = open_survey(ref.path, config.validate_, validate=False)
+    rig, wanted = _rig(ingest), set(config.gpc.sensors)
+    if unknown := sorted(wanted - set(rig.sensors)):
+        raise InputError(f"{ref.path / 'rig.yaml'}: gpc.sensors names {', '.join(unknown)}, which the rig does not "
+                         f"have (it has {', '.join(sorted(rig.sensors))})")
+    sweeps = (s for s in survey.iter_sweeps() if not wanted or s.sensor in wanted)
     pre_voxel = config.gpc.voxel_size_m / 2
     placed, chunks, n_chunks = PushbroomReport(), [], 0
     poses = read_trajectory(trajectory)  # frozen Trajectory: TimedPoses declares settable attributes
-    for chunk in assemble_pushbroom(survey.iter_sweeps(), poses, _rig(ingest), config.trajectory, placed):  # type: ignore[arg-type]
+    for chunk in assemble_pushbroom(sweeps, poses, rig, config.trajectory, placed):  # type: ignore[arg-type]
         chunks.append(_voxel(chunk, pre_voxel))
         n_chunks += 1
     gpc = build_gpc(np.concatenate(chunks) if chunks else np.zeros((0, 3)), config.gpc)

@@ -84,3 +84,9 @@ class GpcConfig(BaseModel):
         0.06, gt=0, description="Radius of the hybrid KD-tree search of open3d estimate_normals (seed 001 §2.3.1)."
     )
     normal_max_nn: int = Field(30, ge=3, description="At most this many neighbours per normal (hybrid KD-tree search).")
+    sensors: list[str] = Field(
+        default_factory=list,
+        description="The sensors (rig.yaml names) whose sweeps build the G-PC; empty: every lidar. The trajectory "
+        "keeps its own sensors whatever this says. One lidar kind alone on the demo rig: [lidar_top] (the 3-D "
+        "lidar) or [lidar_left, lidar_centre, lidar_right] (the 2-D scanners); also a way round a failed sensor.",
+    )

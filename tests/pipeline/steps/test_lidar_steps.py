@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 import pipeline.config as pc
+from pipeline.errors import InputError
 from pipeline.field import FieldConfig
 from pipeline.steps import SurveyRef
 from pipeline.steps.common import read_csv
@@ -95,3 +96,14 @@ def test_lidar_steps_on_a_short_demo_survey(tmp_path: Path) -> None:
     assert plants_step(ref, cfg, ingest, gpc) == plants
     assert lidar_eval_step(ref, cfg, ingest, traj, plants, gpc) == ev
     assert time.perf_counter() - t0 < 5.0
+
+    # the G-PC of one lidar kind alone (gpc.sensors): its own folder, only that sensor's points
+    only = cfg.model_copy(update={"gpc": cfg.gpc.model_copy(update={"sensors": ["lidar_top"]})})
+    top = gpc_step(ref, only, ingest, traj)
+    assert top is not None and top != gpc
+    per_sensor = top.report()["assembly"]["points_per_sensor"]
+    assert set(per_sensor) == {"lidar_top"}
+    assert per_sensor["lidar_top"] == gpc.report()["assembly"]["points_per_sensor"]["lidar_top"]
+    wrong = cfg.model_copy(update={"gpc": cfg.gpc.model_copy(update={"sensors": ["lidar_top", "lidar_rear"]})})
+    with pytest.raises(InputError, match=r"rig\.yaml: gpc\.sensors names lidar_rear"):
+        gpc_step(ref, wrong, ingest, traj)
