@@ -18,7 +18,10 @@ reported as ratios:
   registers) per second of each; `all_sweeps_per_s` counts the 2-D scans the
   G-PC also places;
 - `lpc_p50_ms`, `lpc_p95_ms`: latency of stages.lpc.localize_lpc per query
-  (the call alone: not reading the query file, not loading the G-PC) over the
+  against the G-PC prepared once (stages.lpc.prepare_map, `lpc_prepare_map_s`),
+  as lidar_eval and a robot run it; `lpc_unprepared_p50_ms` and
+  `lpc_prepared_speedup` time the same queries against the bare G-PC in the
+  same run (the call alone: not reading the query file, not loading the G-PC) over the
   survey's query sweeps (queries/sweeps/, true poses from ground_truth/) in the
   G-PC of the longer survey, each from its true pose perturbed as
   lidar_eval_step does (0.3 m, 3 degrees). `lpc_ok_fraction` and
@@ -236,7 +239,7 @@ def run_lpc(root: str, date: str, preset: str | None, length_s: float, camera_ma
     from pipeline.steps.lidar import gpc_step, load_gpc, lpc_queries, lpc_truth, trajectory_step
     from pipeline.steps.survey import ingest_step
     from pipeline.survey import open_survey
-    from stages.lpc import localize_lpc, pose_error
+    from stages.lpc import localize_lpc, pose_error, prepare_map
 
     cfg, ref = _config(preset, length_s), _ref(root, date)
     t = time.perf_counter()
@@ -252,17 +255,26 @@ def run_lpc(root: str, date: str, preset: str | None, length_s: float, camera_ma
     t = time.perf_counter()
     cloud = load_gpc(gpc)
     load_s = time.perf_counter() - t
+    t = time.perf_counter()
+    prepared = prepare_map(cloud, cfg.lpc)  # once per map, as lidar_eval and a robot do
+    prepare_s = time.perf_counter() - t
     rows = []
     cpu0 = _cpu_s()
     for q in lpc_queries(survey, ingest, A, to_map):  # the same queries and guesses as lidar_eval_step's
         t = time.perf_counter()
-        res = localize_lpc(q.points, cloud, q.guess, cfg.lpc)
+        res = localize_lpc(q.points, prepared, q.guess, cfg.lpc)
         ms = (time.perf_counter() - t) * 1000.0
+        t = time.perf_counter()  # the same query against the bare G-PC (a one-off query, `farmmap localize`)
+        bare = localize_lpc(q.points, cloud, q.guess, cfg.lpc)
+        ms_bare = (time.perf_counter() - t) * 1000.0
         mm, deg = pose_error(res.T_map_local, q.T_true)
         rows.append({"file": q.file, "ms": round(ms, 1), "ok": bool(res.ok), "error_mm": round(mm, 1),
-                     "error_deg": round(deg, 3), "points": int(len(q.points)), "reason": res.reason})
+                     "error_deg": round(deg, 3), "points": int(len(q.points)), "reason": res.reason,
+                     "ms_unprepared": round(ms_bare, 1), "ok_unprepared": bool(bare.ok),
+                     "error_mm_unprepared": round(pose_error(bare.T_map_local, q.T_true)[0], 1)})
     cpu = _cpu_s() - cpu0
     return {"queries": rows, "cached_steps_s": round(cached_s, 2), "load_gpc_s": round(load_s, 2),
+            "prepare_map_s": round(prepare_s, 2),
             "gpc_points": int(len(cloud)), "cpu_s": cpu, "peak_rss_mb": peak_rss_mb(), "threads_at_end": _threads_now()}
 
 
@@ -338,6 +350,7 @@ def main() -> None:
         raise RuntimeError(f"kiss-icp read {theirs['sweeps']} sweeps, our trajectory {mine['sweeps_3d']}: not the same sweeps")
     queries = lpc["queries"]
     ms = [q["ms"] for q in queries]
+    ms_bare = [q["ms_unprepared"] for q in queries]
     errors = [q["error_mm"] for q in queries]
     ok_errors = [q["error_mm"] for q in queries if q["ok"]]
     sizes = []
@@ -361,6 +374,10 @@ def main() -> None:
         "sweeps_per_s_kiss_icp": _r(theirs["sweeps"] / theirs["seconds"], 2),
         "lpc_p50_ms": _r(np.percentile(ms, 50), 1) if ms else None,
         "lpc_p95_ms": _r(np.percentile(ms, 95), 1) if ms else None,
+        # the same queries against the bare G-PC, in the same run: what prepare_map buys per query
+        "lpc_unprepared_p50_ms": _r(np.percentile(ms_bare, 50), 1) if ms_bare else None,
+        "lpc_prepared_speedup": _r(float(np.sum(ms_bare)) / float(np.sum(ms))) if ms else None,
+        "lpc_prepare_map_s": lpc["prepare_map_s"],
         "lpc_ok_fraction": _r(len(ok_errors) / len(queries)) if queries else None,
         "lpc_error_median_mm": _r(np.median(errors), 1) if errors else None,  # all queries, failed ones included
         "lpc_error_max_mm": _r(np.max(errors), 1) if errors else None,

@@ -497,9 +497,11 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     tracked from the last verified answer, and from the guess again when that does not verify (2018-05-15 S02:
     its one sweep, 36 structure points, verified on the ground alone 47 cm off; the L-PC's 125 refuse it). The
     headline lpc_error_* figures are those of the whole L-PC; lpc_single_* those of the query's own sweep."""
-    from stages.lpc import accumulate_lpc, lpc_growth_curve, pose_error
+    from stages.lpc import accumulate_lpc, lpc_growth_curve, pose_error, prepare_map
 
-    cloud, rows, odo_rng = load_gpc(gpc), [], np.random.default_rng(1)
+    t0 = time.perf_counter()
+    cloud, rows, odo_rng = prepare_map(load_gpc(gpc), config.lpc), [], np.random.default_rng(1)  # once for all queries
+    prepare_s = time.perf_counter() - t0
     for q in lpc_queries(survey, ingest, truth_to_map, to_map):
         odometry = _odometry(q.T_first_k, odo_rng)
         acc = accumulate_lpc(q.sweeps, odometry)
@@ -514,6 +516,7 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
             row["odometry_error_mm"] = float(np.linalg.norm(odometry[-1][:3, 3] - q.T_first_k[-1][:3, 3])) * 1000
         rows.append(row)
     out: dict[str, object] = {"queries": rows, "n_queries": len(rows), "n_ok": sum(r["ok"] for r in rows),
+                              "prepare_map_s": round(prepare_s, 2), "seconds": round(time.perf_counter() - t0, 1),
                               "odometry": {"scale_sigma": LPC_ODOMETRY_SCALE_SIGMA,
                                            "yaw_sigma_deg_per_sweep": LPC_ODOMETRY_YAW_SIGMA_DEG}}
     ok = [r for r in rows if r["ok"]]

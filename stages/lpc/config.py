@@ -85,8 +85,16 @@ class LpcConfig(BaseModel):
     min_structure_points: int = Field(
         200,
         ge=0,
-        description="Below this many structure points (a stretch of bare soil) the structure test is not applied "
-        "and the result relies on the ground alone, flagged in the reason.",
+        description="Below this many structure points (a stretch of bare soil) the answer counts as verified on the "
+        "ground alone: flagged in the reason, with structure_fitness NaN, and not tracked as the L-PC grows.",
+    )
+    structure_test_min_points: int = Field(
+        20,
+        ge=1,
+        description="The structure test applies from this many structure points, fewer than min_structure_points. "
+        "2018-05-04 S02, one sweep with 31 structure points: an answer 505 mm off fitted the soil (fitness 0.92) "
+        "but only 3 % of its structure points. The right answers of the bare-soil stations' single sweeps "
+        "(22-32 structure points) fit 86-100 % of theirs.",
     )
     max_rmse_m: float = Field(
         0.01, gt=0, description="Verification: RMSE of the inliers' point-to-plane residuals (about 3x the range noise)."

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from pipeline.errors import InputError
 from stages.lpc.config import LpcConfig
-from stages.lpc.localize import GpcLike, localize_lpc, pose_error
+from stages.lpc.localize import GpcLike, LpcMap, localize_lpc, pose_error
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ def _length_m(parts: Sequence[NDArray[np.float64]]) -> float:
 def lpc_growth_curve(
     sweeps: Sequence[NDArray[np.float64]],
     true_poses: NDArray[np.float64] | Sequence[NDArray[np.float64]],
-    gpc: GpcLike,
+    gpc: GpcLike | LpcMap,
     config: LpcConfig,
     initial_guess: NDArray[np.float64] | None = None,
     at: Sequence[int] | None = None,

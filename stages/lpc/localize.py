@@ -23,6 +23,7 @@ the row jump the pose graph must be protected from.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -35,7 +36,7 @@ from scipy.spatial import cKDTree
 
 from pipeline.errors import InputError
 from stages.lpc.config import LpcConfig
-from stages.lpc.register import cloud, features, gated_ransac, global_ransac, refine_icp
+from stages.lpc.register import Features, cloud, features, gated_ransac, global_ransac, refine_icp
 
 
 class GpcLike(Protocol):
@@ -50,6 +51,47 @@ class GpcLike(Protocol):
     def ground_height_at(self, xy: NDArray[np.float64]) -> NDArray[np.float64]: ...  # (M, 2) -> (M,)
 
     def __len__(self) -> int: ...
+
+
+@dataclass(frozen=True, eq=False)
+class LpcMap:
+    """A G-PC prepared for many localisations (`prepare_map`): the map's keypoints with their FPFH descriptors and
+    a KD-tree of its points, computed once for the whole map.
+
+    A robot loads a map once and then localises many times. Without a prepared map, every query computes FPFH for
+    the map keypoints around its guess again (1.1 s of a 6.4 s one-sweep query on 2018-05-04), and builds a KD-tree
+    over the cropped G-PC again (0.4 s). The descriptors are the whole map's, so none is cut short at the edge of
+    a query's crop. The keypoints lie on the whole map's voxel grid, not the crop's, so answers can differ from an
+    unprepared query's by the ICP's noise. The ICP still runs on the cropped G-PC."""
+
+    gpc: GpcLike
+    keypoints: o3d.geometry.PointCloud  # the G-PC voxel down-sampled to feature_voxel_m, with normals
+    descriptors: NDArray[np.float64]  # (K, 33) FPFH of every keypoint
+    keypoint_tree: cKDTree  # over the keypoints
+    tree: cKDTree  # over every G-PC point (the verification's nearest neighbours)
+    feature_config: tuple[float, float, float]  # (feature_voxel_m, fpfh_normal_radius_m, fpfh_radius_m) used
+
+
+def _feature_config(config: LpcConfig) -> tuple[float, float, float]:
+    return (config.feature_voxel_m, config.fpfh_normal_radius_m, config.fpfh_radius_m)
+
+
+def prepare_map(gpc: GpcLike, config: LpcConfig) -> LpcMap:
+    """The G-PC with its keypoints, FPFH descriptors and KD-trees for localize_lpc (seconds on a full date, once)."""
+    if len(gpc) < 10:
+        raise InputError(f"prepare_map: the G-PC has {len(gpc)} points (need 10)")
+    kp, desc = features(cloud(gpc.points, gpc.normals), config)
+    return LpcMap(gpc, kp, desc, cKDTree(np.asarray(kp.points)), cKDTree(gpc.points), _feature_config(config))
+
+
+def _map_features(prepared: LpcMap, near: NDArray[np.float64] | None, radius: float) -> Features:
+    """The prepared map's keypoints and descriptors, all of them (near None) or those within radius of a point of
+    near (P, 3)."""
+    if near is None:
+        return prepared.keypoints, prepared.descriptors
+    hits = prepared.keypoint_tree.query_ball_point(near, r=radius)
+    sel = np.unique(np.fromiter(itertools.chain.from_iterable(hits), dtype=np.int64))
+    return prepared.keypoints.select_by_index(sel.tolist()), prepared.descriptors[sel]
 
 
 @dataclass(frozen=True, eq=False)
@@ -106,7 +148,8 @@ def _verify(
     rmse = float(np.sqrt(np.mean(res**2))) if inl.any() else math.inf
     structure = p[:, 2] - gpc.ground_height_at(p[:, :2]) > config.structure_height_m
     n_s = int(structure.sum())
-    s_fit = float(inl[structure].mean()) if n_s >= max(config.min_structure_points, 1) else math.nan
+    s_fit = float(inl[structure].mean()) if n_s >= min(config.structure_test_min_points,
+                                                         max(config.min_structure_points, 1)) else math.nan
     return float(inl.mean()), rmse, s_fit, n_s
 
 
@@ -130,15 +173,23 @@ def _checks(
 
 
 def localize_lpc(
-    local_points: NDArray[np.float64], gpc: GpcLike, initial_guess: NDArray[np.float64] | None, config: LpcConfig,
-    tracked: bool = False,
+    local_points: NDArray[np.float64], gpc: GpcLike | LpcMap, initial_guess: NDArray[np.float64] | None,
+    config: LpcConfig, tracked: bool = False,
 ) -> LpcResult:
-    """T_map_local of an L-PC (M, 3) in its local frame, against the G-PC; initial_guess (4, 4) or None.
+    """T_map_local of an L-PC (M, 3) in its local frame, against the G-PC (or one prepared by prepare_map, for
+    many queries); initial_guess (4, 4) or None.
 
     tracked: the guess is a verified answer for this local frame (the L-PC has grown since), so the ICP starts from
     it alone, without keypoints and RANSAC; verification and the gate are the same."""
     if tracked and initial_guess is None:
         raise InputError("localize_lpc: tracked=True needs the previous answer as initial_guess")
+    prepared = gpc if isinstance(gpc, LpcMap) else None
+    if prepared is not None:
+        if prepared.feature_config != _feature_config(config):
+            raise InputError(f"localize_lpc: the map was prepared with (feature_voxel_m, fpfh_normal_radius_m, "
+                             f"fpfh_radius_m) = {prepared.feature_config}, the config asks for "
+                             f"{_feature_config(config)}: prepare it again with this config")
+        gpc = prepared.gpc
     t0 = time.perf_counter()
     pts = np.asarray(local_points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 10:
@@ -169,10 +220,13 @@ def localize_lpc(
         candidates.append(guess)
     else:
         local_f = features(local, config)
-        if guess is None:
+        # with a guess, only the map keypoints the gated matching can reach: within the gate of a guessed L-PC one
+        near = None if guess is None else np.asarray(local_f[0].points) @ guess[:3, :3].T + guess[:3, 3]
+        if prepared is not None:
+            target_f = _map_features(prepared, near, config.gate_radius_m)
+        elif near is None:
             target_f = features(target, config)
-        else:  # only map keypoints the gated matching can reach: within the gate of a guessed L-PC keypoint
-            near = np.asarray(local_f[0].points) @ guess[:3, :3].T + guess[:3, 3]
+        else:
             target_f = features(target, config, near, config.gate_radius_m)
         n_keypoints = [len(local_f[0].points), len(target_f[0].points)]
         if guess is None:
@@ -181,11 +235,13 @@ def localize_lpc(
             gated = gated_ransac(local_f, target_f, guess, config)
             candidates.extend([guess] if gated is None else [gated, guess])
     t1 = time.perf_counter()
-    tree = cKDTree(gpc.points[idx])
+    # the prepared tree holds the whole map: every point within verify_distance_m of an answer inside the gate lies
+    # in the crop too, so the verification is the same
+    tree, normals = (prepared.tree, gpc.normals) if prepared is not None else (cKDTree(gpc.points[idx]), gpc.normals[idx])
     best: tuple[tuple[float, float], NDArray[np.float64], float, float, float, int, list[str]] | None = None
     for c in candidates:  # the first candidate that verifies wins; otherwise the best scoring one is reported
         T = refine_icp(local, target, c, config)
-        fit, rmse, s_fit, n_s = _verify(local_xyz, T, tree, gpc.normals[idx], gpc, config)
+        fit, rmse, s_fit, n_s = _verify(local_xyz, T, tree, normals, gpc, config)
         reasons = _checks(T, guess, fit, rmse, s_fit, config)
         score = (0.0 if math.isnan(s_fit) else s_fit, fit)
         if best is None or not reasons or score > best[0]:
@@ -195,8 +251,11 @@ def localize_lpc(
     assert best is not None
     _, T, fit, rmse, s_fit, n_s, reasons = best
     ok = not reasons
-    if ok and math.isnan(s_fit):
-        reasons.append(f"only {n_s} structure points: verified on the ground alone")
+    tested = s_fit  # the structure test's fitness, on as few as structure_test_min_points
+    if n_s < config.min_structure_points:  # too few to place the platform: the ground did, and it is not tracked
+        s_fit = math.nan
+        if ok:
+            reasons.append(f"only {n_s} structure points: verified on the ground alone")
     report = {
         "n_local": int(n_in),
         "n_local_in_range": int(len(pts)),
@@ -206,7 +265,9 @@ def localize_lpc(
         "tracked": tracked,
         "n_candidates": len(candidates),
         "used_guess": guess is not None,
+        "prepared_map": prepared is not None,
         "n_structure": n_s,
+        "structure_fitness_tested": tested,
         "timings_s": {"global": t1 - t0, "icp_verify": time.perf_counter() - t1},
     }
     return LpcResult(ok, T, fit, rmse, "; ".join(reasons), s_fit, report)

@@ -19,7 +19,7 @@ from lpc_pose import level_pose as _pose
 
 from pipeline.errors import InputError
 from stages.gpc import Gpc
-from stages.lpc import LpcConfig, localize_lpc, lpc_growth_curve, pose_error
+from stages.lpc import LpcConfig, localize_lpc, lpc_growth_curve, pose_error, prepare_map
 
 ALONG = np.array([math.cos(math.radians(ff.YAW_DEG)), math.sin(math.radians(ff.YAW_DEG)), 0.0])
 ACROSS = np.array([-ALONG[1], ALONG[0], 0.0])
@@ -75,6 +75,33 @@ def test_known_pose_recovered_to_millimetres(gpc: Gpc) -> None:
     assert np.median(every) <= 5.0 and every.max() <= 13.0
 
 
+def test_a_prepared_map_localises_as_the_bare_gpc_does(gpc: Gpc) -> None:
+    """prepare_map computes the map's keypoints and FPFH once for many queries. The answers match the bare
+    G-PC's to the ICP's noise, with or without a guess. A tracked query (ICP and verification alone) gives the same
+    answer exactly. A wrong-row guess is still refused, and a config whose features differ is a clear error."""
+    config = LpcConfig()
+    prepared = prepare_map(gpc, config)
+    rng = np.random.default_rng(5)
+    for trial in range(2):
+        local, T = _case(rng, wind_m=0.005)
+        gnss = T @ _pose(3.0, np.array([0.2, -0.15, 0.05]))
+        for guess in (None, gnss):
+            bare, fast = localize_lpc(local, gpc, guess, config), localize_lpc(local, prepared, guess, config)
+            between = pose_error(bare.T_map_local, fast.T_map_local)[0]
+            print(f"\ntrial {trial} guess {guess is not None}: bare {pose_error(bare.T_map_local, T)[0]:.2f} mm, "
+                  f"prepared {pose_error(fast.T_map_local, T)[0]:.2f} mm, {between:.2f} mm apart", end="")
+            assert bare.ok and fast.ok and fast.report["prepared_map"] and not bare.report["prepared_map"]
+            assert pose_error(fast.T_map_local, T)[0] <= 13.0 and between <= 5.0
+        a = localize_lpc(local, gpc, fast.T_map_local, config, tracked=True)
+        b = localize_lpc(local, prepared, fast.T_map_local, config, tracked=True)
+        assert np.allclose(a.T_map_local, b.T_map_local, atol=1e-9) and a.fitness == b.fitness
+    wrong = T.copy()
+    wrong[:3, 3] += ff.ROW_SPACING * ACROSS
+    assert not localize_lpc(local, prepared, wrong, config).ok
+    with pytest.raises(InputError, match=r"prepared with .* prepare it again"):
+        localize_lpc(local, prepared, gnss, config.model_copy(update={"feature_voxel_m": 0.1}))
+
+
 def test_wrong_row_guess_is_rejected(gpc: Gpc) -> None:
     local, T = _case(np.random.default_rng(9), wind_m=0.005)
     config = LpcConfig()
@@ -117,3 +144,35 @@ def test_lpc_beyond_max_range_is_a_clear_error(gpc: Gpc) -> None:
     far = np.column_stack([np.full(50, 20.0), np.linspace(-1, 1, 50), np.zeros(50)])
     with pytest.raises(InputError, match=r"lpc.max_range_m = 12.0 m"):
         localize_lpc(far, gpc, np.eye(4), LpcConfig())
+
+
+def test_a_few_structure_points_still_test_the_place(gpc: Gpc) -> None:
+    """Between structure_test_min_points and min_structure_points structure points (a bare stretch with a few
+    small plants) the answer counts as verified on the ground alone, but its structure points are still tested:
+    the soil fits anywhere along the row, the plants fit only in their place (2018-05-04 S02: one sweep, 31
+    structure points, an answer 505 mm off with 3 % of them fitting)."""
+    from scipy.spatial import cKDTree
+
+    from stages.lpc.localize import _checks, _verify
+
+    config = LpcConfig()
+    local, T = _case(np.random.default_rng(9), wind_m=0.005)
+    in_map = local @ T[:3, :3].T + T[:3, 3]
+    structure = np.flatnonzero(in_map[:, 2] - gpc.ground_height_at(in_map[:, :2]) > config.structure_height_m)
+    keep = np.ones(len(local), bool)
+    keep[np.random.default_rng(1).permutation(structure)[60:]] = False  # 60 structure points left
+    sparse = local[keep]
+    tree = cKDTree(gpc.points)
+    fit, rmse, s_fit, n_s = _verify(sparse, T, tree, gpc.normals, gpc, config)
+    print(f"\nat the truth: {n_s} structure points, structure fitness {s_fit:.2f}, fitness {fit:.2f}")
+    assert config.structure_test_min_points <= n_s < config.min_structure_points
+    assert s_fit >= 0.8 and not _checks(T, T, fit, rmse, s_fit, config)
+    off = T.copy()
+    off[:3, 3] += 0.2 * ACROSS  # within the gate, on the soil beside the plants
+    fit_off, rmse_off, s_off, _ = _verify(sparse, off, tree, gpc.normals, gpc, config)
+    print(f"20 cm across: structure fitness {s_off:.2f}, fitness {fit_off:.2f}")
+    assert s_off < config.min_structure_fitness
+    assert any("structure fitness" in r for r in _checks(off, T, fit_off, rmse_off, s_off, config))
+    res = localize_lpc(sparse, gpc, T @ _pose(1.0, np.array([0.05, 0.03, 0.0])), config)
+    assert res.ok and "ground alone" in res.reason and math.isnan(res.structure_fitness)
+    assert res.report["structure_fitness_tested"] >= config.min_structure_fitness
