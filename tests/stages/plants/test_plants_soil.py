@@ -161,10 +161,10 @@ def test_a_tall_post_is_dropped_by_height_alone() -> None:
 
 
 def _voxel_centroids(p: np.ndarray, voxel: float) -> np.ndarray:
-    """What a voxel grid keeps of a cloud (N, 3): the centroid of the points in each voxel (open3d's rule)."""
-    _, inv = np.unique(np.floor(p / voxel).astype(np.int64), axis=0, return_inverse=True)
-    inv = inv.ravel()
-    return np.stack([np.bincount(inv, weights=p[:, k]) for k in range(3)], axis=1) / np.bincount(inv)[:, None]
+    """What the G-PC's voxel grid keeps of a cloud (N, 3): open3d's voxel_down_sample, as the gpc step runs it."""
+    import open3d as o3d
+
+    return np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p)).voxel_down_sample(voxel).points)
 
 
 def test_the_radius_is_measured_to_the_outline_of_a_voxelised_plant() -> None:
