@@ -93,18 +93,24 @@ def _progressive_filter(z: NDArray[np.float64], cell: float, slope: float, max_r
     return obj
 
 
-def inpaint(
-    z: NDArray[np.float64], known: NDArray[np.bool_], domain: NDArray[np.bool_] | None = None
-) -> NDArray[np.float64]:
+@dataclass(frozen=True, eq=False)
+class Band:
+    """The cells the fills are solved on (`_reach`), and for every cell the (row, col) of the nearest one inside."""
+
+    inside: NDArray[np.bool_]  # (rows, cols)
+    nearest: tuple[NDArray[np.int64], NDArray[np.int64]]  # each (rows, cols)
+
+
+def inpaint(z: NDArray[np.float64], known: NDArray[np.bool_], band: Band | None = None) -> NDArray[np.float64]:
     """Harmonic fill of the unknown cells of z (rows, cols): each equals the mean of its 4 neighbours.
 
     Solved exactly (scipy.sparse.linalg.spsolve) on the unknown cells with the
     known ones as Dirichlet values; raster edges are free (Neumann).
 
-    domain (rows, cols), optional: solve only the unknown cells inside it, with
-    its border free (Neumann) as the raster's edges are; a cell outside takes
-    the value of the nearest cell inside (split_ground passes the cells within
-    reach of a point: see there).
+    band, optional: solve only the unknown cells inside it, with its border free
+    (Neumann) as the raster's edges are; a cell outside takes the value of the
+    nearest cell inside (split_ground passes the cells within reach of a
+    point: `_reach`).
     """
     if known.all():
         return z.copy()
@@ -112,8 +118,8 @@ def inpaint(
         raise InputError("ground split: no cell of the minimum surface is known; the cloud is empty")
     rows, cols = z.shape
     out = np.where(known, z, 0.0)
-    inside_domain = np.ones(rows * cols, dtype=bool) if domain is None else domain.ravel()
-    unk = np.flatnonzero(~known.ravel() & inside_domain)
+    in_band = np.ones(rows * cols, dtype=bool) if band is None else band.inside.ravel()
+    unk = np.flatnonzero(~known.ravel() & in_band)
     index = np.full(rows * cols, -1, dtype=np.int64)
     index[unk] = np.arange(unk.size)
     r, c = np.divmod(unk, cols)
@@ -124,7 +130,7 @@ def inpaint(
     for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
         rr, cc = r + dr, c + dc
         inside = (rr >= 0) & (rr < rows) & (cc >= 0) & (cc < cols)
-        inside[inside] = inside_domain[rr[inside] * cols + cc[inside]]
+        inside[inside] = in_band[rr[inside] * cols + cc[inside]]
         diag[inside] += 1.0
         nb = rr[inside] * cols + cc[inside]
         nb_unknown = index[nb] >= 0
@@ -138,27 +144,27 @@ def inpaint(
     if unk.size:
         flat[unk] = spla.spsolve(a.tocsc(), rhs)
     filled = flat.reshape(rows, cols)
-    if domain is not None and not domain.all():
-        _, (ir, ic) = ndi.distance_transform_edt(~domain, return_indices=True)
-        filled = filled[ir, ic]
-    return filled
+    return filled if band is None else filled[band.nearest]
 
 
-def _reach(empty: NDArray[np.bool_], cells: int) -> NDArray[np.bool_] | None:
+def _reach(empty: NDArray[np.bool_], cells: int) -> Band | None:
     """The cells within `cells` (Euclidean) of a cell holding points, or None when that is every cell.
 
     The fills are solved on these alone. A cell farther than twice the largest
     opening radius from every point cannot reach a point's label through the
     openings (an erosion then a dilation of radius r reach 2r), and a sparse
     survey's raster is mostly such cells: a 3-D lidar's rings leave 84 % of the
-    5 cm cells empty. Solving the whole raster made the four fills 90 % of the
-    ground split; on the band they cost a third (the bench's 20 s survey:
-    0.06 % of the labels change, at the coverage's edges).
+    5 cm cells empty. Solved on the whole raster, the four fills were 90 % of
+    the ground split. On the band, the bench's 20 s survey splits in 10.8 s
+    instead of 23.3 s, and 0.06 % of its labels change, at the coverage's edges.
     """
     if not empty.any():
         return None
-    domain = ndi.distance_transform_edt(empty) <= cells
-    return None if domain.all() else domain
+    inside = ndi.distance_transform_edt(empty) <= cells
+    if inside.all():
+        return None
+    _, nearest = ndi.distance_transform_edt(~inside, return_indices=True)
+    return Band(inside, (nearest[0], nearest[1]))
 
 
 def _minimum_surface(
@@ -177,7 +183,7 @@ def _minimum_surface(
 
 def _final_model(
     z: NDArray[np.float64], flat: NDArray[np.int64], is_ground: NDArray[np.bool_], shape: tuple[int, ...],
-    origin: NDArray[np.float64], cell: float, domain: NDArray[np.bool_] | None,
+    origin: NDArray[np.float64], cell: float, band: Band | None,
 ) -> GroundModel:
     """SMRF's final DEM (ZIfin): the mean height of the ground points per cell, inpainted.
 
@@ -190,7 +196,7 @@ def _final_model(
     total = np.bincount(flat[is_ground], weights=z[is_ground], minlength=n)
     known = count > 0
     mean = np.divide(total, count, out=np.zeros(n), where=known).reshape(shape)
-    dem = inpaint(mean, known.reshape(shape), domain)
+    dem = inpaint(mean, known.reshape(shape), band)
     gy, gx = np.gradient(dem, cell)
     return GroundModel(origin_xy=origin, cell_m=cell, dem=dem, slope=np.hypot(gx, gy))
 
@@ -210,20 +216,20 @@ def split_ground(
     origin, zmin, flat = _minimum_surface(pts[:, :2], pts[:, 2], cell)
     empty = np.isnan(zmin)
     max_radius = int(np.ceil(config.ground_window_m / cell))
-    domain = _reach(empty, 2 * max_radius)
-    filled = inpaint(np.nan_to_num(zmin), ~empty, domain)
+    band = _reach(empty, 2 * max_radius)
+    filled = inpaint(np.nan_to_num(zmin), ~empty, band)
     low = _progressive_filter(-filled, cell, config.ground_low_outlier_slope, 1) & ~empty
-    base = inpaint(filled, ~(empty | low), domain) if low.any() else filled
+    base = inpaint(filled, ~(empty | low), band) if low.any() else filled
     obj = _progressive_filter(base, cell, config.ground_slope, max_radius)
     known = ~(obj | low | empty)
-    dem = inpaint(np.nan_to_num(zmin), known, domain)
+    dem = inpaint(np.nan_to_num(zmin), known, band)
     gy, gx = np.gradient(dem, cell)
     model = GroundModel(origin_xy=origin, cell_m=cell, dem=dem, slope=np.hypot(gx, gy))
     dz = pts[:, 2] - model.height_at(pts[:, :2])
     is_ground = np.abs(dz) <= config.ground_threshold_m + config.ground_scale * cell * model.slope_at(pts[:, :2])
     # A low-outlier cell's lowest point is a blunder below the terrain, never ground.
     is_ground &= ~(low.ravel()[flat] & (pts[:, 2] < dem.ravel()[flat] - config.ground_threshold_m))
-    model = _final_model(pts[:, 2], flat, is_ground, dem.shape, origin, cell, domain)
+    model = _final_model(pts[:, 2], flat, is_ground, dem.shape, origin, cell, band)
     counts = {
         "ground_cells": int(dem.size),
         "ground_object_cells": int(obj.sum()),

@@ -20,14 +20,15 @@ def test_a_hole_inside_the_band_is_filled_as_on_the_whole_raster() -> None:
     points[10:30, 10:40] = True
     known = points.copy()
     known[15:22, 18:30] = False  # objects (plants): a hole closed by known cells, its fill depends on its rim alone
-    domain = ground._reach(~points, 3)
-    assert domain is not None and not domain.all()
+    reach = ground._reach(~points, 3)
+    assert reach is not None and not reach.inside.all()
     full = ground.inpaint(z, known)
-    band = ground.inpaint(z, known, domain)
+    band = ground.inpaint(z, known, reach)
     np.testing.assert_allclose(band[15:22, 18:30], full[15:22, 18:30], atol=1e-12)
     np.testing.assert_array_equal(band[known], z[known])
     # a cell far outside the band takes the value of the band's nearest cell
-    assert band[55, 75] == band[domain][np.argmin(np.hypot(*(np.argwhere(domain) - [55, 75]).T))]
+    inside = reach.inside
+    assert band[55, 75] == band[inside][np.argmin(np.hypot(*(np.argwhere(inside) - [55, 75]).T))]
 
 
 def test_rings_of_points_split_as_with_the_whole_raster(monkeypatch: pytest.MonkeyPatch) -> None:
