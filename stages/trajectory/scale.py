@@ -129,26 +129,36 @@ def lane_axis(xy: F64) -> F64:
 
 
 def structure_mask(xyz: F64, cell_m: float, percentile: float, height_m: float) -> NDArray[np.bool_]:
-    """Points (N, 3) at least height_m above their cell's soil (the `percentile` of the cell's heights)."""
+    """Points (N, 3) at least height_m above their cell's soil (the `percentile` of the cell's heights).
+
+    The cells are grouped by one sort on (cell, height), without np.unique (slow in numpy 2.4: see occupancy)."""
+    if len(xyz) == 0:
+        return np.zeros(0, dtype=bool)
     ij = np.floor(xyz[:, :2] / cell_m).astype(np.int64)
-    _, inv = np.unique(ij, axis=0, return_inverse=True)
-    inv = inv.ravel()
-    order = np.lexsort((xyz[:, 2], inv))
-    starts = np.r_[0, np.flatnonzero(np.diff(inv[order])) + 1]
+    ij -= ij.min(axis=0)
+    cell = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+    order = np.lexsort((xyz[:, 2], cell))
+    starts = np.r_[0, np.flatnonzero(np.diff(cell[order])) + 1]
     counts = np.diff(np.r_[starts, len(order)])
-    soil = xyz[order[starts + (counts * percentile / 100.0).astype(np.int64)], 2]
-    return xyz[:, 2] - soil[inv] >= height_m
+    soil = np.empty(len(xyz))
+    soil[order] = np.repeat(xyz[order[starts + (counts * percentile / 100.0).astype(np.int64)], 2], counts)
+    return xyz[:, 2] - soil >= height_m
 
 
 def occupancy(x: F64, offset: F64, scale: float, voxel_m: float) -> float:
-    """Occupied voxels of the points x + (scale - 1) offset (N, 3), averaged over two grid offsets (half a voxel)."""
+    """Occupied voxels of the points x + (scale - 1) offset (N, 3), averaged over two grid offsets (half a voxel).
+
+    The distinct voxel keys are counted on their sorted order (np.sort, then the steps between neighbours): with
+    numpy 2.4, np.unique took 0.72 s for 423,000 points where this takes 0.10 s, the same count. A date's scale
+    searches count about 330 times (2018-05-15: 32 s and 74 s of its 257 s trajectory)."""
     y = (x + (scale - 1.0) * offset) / voxel_m
     n = 0
     for shift in (0.0, 0.5):
         v = np.floor(y + shift).astype(np.int64)
         v -= v.min(axis=0)
         span = v.max(axis=0) + 1
-        n += len(np.unique((v[:, 0] * span[1] + v[:, 1]) * span[2] + v[:, 2]))
+        keys = np.sort((v[:, 0] * span[1] + v[:, 1]) * span[2] + v[:, 2])
+        n += int(np.count_nonzero(np.diff(keys))) + 1 if keys.size else 0
     return n / 2.0
 
 

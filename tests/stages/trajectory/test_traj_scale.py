@@ -13,7 +13,7 @@ from pipeline.types import Rig, SensorMount, Sweep
 from stages.trajectory import fuse_trajectory, se3
 from stages.trajectory.camera import camera_base_trajectory, keys_with_keyframes
 from stages.trajectory.config import ScaleConfig, TrajectoryConfig
-from stages.trajectory.scale import ScaleEstimate, crisp_lanes, crisp_scale, lane_axis
+from stages.trajectory.scale import ScaleEstimate, crisp_lanes, crisp_scale, lane_axis, occupancy
 
 T_TOP = rpy(0, 0, 0, (0.1, 0.0, 1.45))  # the demo rig's spinning lidar
 PATH = Serpentine(lanes=2, length=8.0, spacing=2.0, speed=0.8)
@@ -161,3 +161,14 @@ def test_the_given_camera_scale_rescales_the_anchors_about_their_centre() -> Non
     expected = c + (T_kf[:, :3, 3] - c) / SHORT
     assert np.abs(at_kf - expected).max() < 0.005
     assert np.abs(at_kf - PATH.T_world_base(t_kf)[:, :3, 3]).max() < 0.005  # metric again: the truth
+
+
+def test_occupancy_counts_the_distinct_voxels() -> None:
+    """occupancy counts on sorted keys: the same as the voxels np.unique finds, for each grid offset."""
+    rng = np.random.default_rng(5)
+    x = np.round(rng.uniform(-1.0, 1.0, (5000, 3)), 2)  # on a 1 cm lattice: many points share a 2 cm voxel
+    offset = rng.normal(0.0, 1.0, x.shape)
+    for scale in (1.0, 1.003):
+        y = (x + (scale - 1.0) * offset) / 0.02
+        expected = sum(len(np.unique(np.floor(y + s).astype(np.int64), axis=0)) for s in (0.0, 0.5)) / 2.0
+        assert occupancy(x, offset, scale, 0.02) == expected
