@@ -128,20 +128,28 @@ def sample_with(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, cfg: 
                          points_per_scan=cfg.points_per_scan, rng=rng)
 
 
-def _cell_medians(xyz: F64, cell_m: float) -> tuple[F64, F64, NDArray[np.int64]]:
-    """Per point (N,): the median height of its cell, the cell's median absolute deviation, and its point count."""
+def cells_by_height(xyz: F64, cell_m: float) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """The points (N >= 1, 3) grouped by horizontal cell of cell_m, each cell's from low to high: (order (N,),
+    starts (C,), counts (C,)), cell k being order[starts[k]:starts[k] + counts[k]]. One sort, no np.unique (slow
+    in numpy 2.4: stages.trajectory.scale.occupancy)."""
     ij = np.floor(xyz[:, :2] / cell_m).astype(np.int64)
     ij -= ij.min(0)
     cid = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
     order = np.lexsort((xyz[:, 2], cid))
-    cs, zs = cid[order], xyz[order, 2]
+    cs = cid[order]
     starts = np.flatnonzero(np.r_[True, cs[1:] != cs[:-1]])
-    counts = np.diff(np.r_[starts, cs.size])
+    return order, starts, np.diff(np.r_[starts, cs.size])
+
+
+def _cell_medians(xyz: F64, cell_m: float) -> tuple[F64, F64, NDArray[np.int64]]:
+    """Per point (N,): the median height of its cell, the cell's median absolute deviation, and its point count."""
+    order, starts, counts = cells_by_height(xyz, cell_m)
+    zs = xyz[order, 2]
     med = zs[starts + (counts - 1) // 2]
     dev = np.abs(zs - np.repeat(med, counts))
     order2 = np.lexsort((dev, np.repeat(np.arange(starts.size), counts)))
     mad = dev[order2][starts + (counts - 1) // 2]
-    out_med, out_mad, out_n = np.empty(cs.size), np.empty(cs.size), np.empty(cs.size, np.int64)
+    out_med, out_mad, out_n = np.empty(zs.size), np.empty(zs.size), np.empty(zs.size, np.int64)
     out_med[order], out_mad[order], out_n[order] = np.repeat(med, counts), np.repeat(mad, counts), np.repeat(counts, counts)
     return out_med, out_mad, out_n
 

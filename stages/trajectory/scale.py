@@ -69,7 +69,7 @@ from numpy.typing import NDArray
 
 from pipeline.types import Rig, Sweep
 from stages.trajectory.config import ScaleConfig
-from stages.trajectory.ground import sample_points
+from stages.trajectory.ground import cells_by_height, sample_points
 from stages.trajectory.pushbroom import TimedPoses
 from stages.trajectory.se3 import pose2
 
@@ -131,15 +131,10 @@ def lane_axis(xy: F64) -> F64:
 def structure_mask(xyz: F64, cell_m: float, percentile: float, height_m: float) -> NDArray[np.bool_]:
     """Points (N, 3) at least height_m above their cell's soil (the `percentile` of the cell's heights).
 
-    The cells are grouped by one sort on (cell, height), without np.unique (slow in numpy 2.4: see occupancy)."""
+    The cells are grouped by ground.cells_by_height."""
     if len(xyz) == 0:
         return np.zeros(0, dtype=bool)
-    ij = np.floor(xyz[:, :2] / cell_m).astype(np.int64)
-    ij -= ij.min(axis=0)
-    cell = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
-    order = np.lexsort((xyz[:, 2], cell))
-    starts = np.r_[0, np.flatnonzero(np.diff(cell[order])) + 1]
-    counts = np.diff(np.r_[starts, len(order)])
+    order, starts, counts = cells_by_height(xyz, cell_m)
     soil = np.empty(len(xyz))
     soil[order] = np.repeat(xyz[order[starts + (counts * percentile / 100.0).astype(np.int64)], 2], counts)
     return xyz[:, 2] - soil >= height_m
