@@ -212,6 +212,14 @@ class FusionConfig(BaseModel):
         0.05, gt=0, description="camera_scale_from_lidar: a lidar scale further than this from 1 is not applied "
                                 "(reported, with a warning): it means the lidar odometry is wrong, not the camera map.",
     )
+    wheel_scale_from_anchors: bool = Field(
+        True,
+        description="camera_anchor: scale the wheel odometry's increments to the anchors' travel (the sum of the "
+                    "anchors' chords over the sum of the wheels' between the same keyframes, the anchors rescaled "
+                    "first). The camera map's metric scale is the wheel odometry's, so once the lidar map rescales the "
+                    "anchors (trajectory.scale) the unscaled wheels pull the graph back toward the old scale: about a "
+                    "tenth of the correction on the five demo dates (2018-05-04: 1.19 % applied, 0.06 % short after).",
+    )
     camera_prior_sigma_m: float = Field(
         0.02, gt=0, description="camera_anchor: translation sigma of a keyframe pose prior (the camera map's keyframe "
                                 "RMSE on the demo date: 1.9 cm).",

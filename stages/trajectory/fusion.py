@@ -164,10 +164,39 @@ def _scaled(T: F64, centre: F64, scale: float) -> F64:
     return out
 
 
+def _scaled_rel(T: F64, scale: float) -> F64:
+    """Relative pose T (4, 4) with its translation scaled."""
+    out = T.copy()
+    out[:3, 3] *= scale
+    return out
+
+
 def _median_tilt_deg(camera: Trajectory) -> float:
     """Median angle (deg) between the camera map's base_link up axes and ENU up."""
     up = np.asarray(camera.T_world_base)[:, 2, 2]
     return float(np.degrees(np.arccos(np.clip(np.median(up), -1.0, 1.0))))
+
+
+def _wheel_scale(wheel_f: list, anchor: list[tuple[int, F64]], min_chord_m: float = 1.0) -> tuple[float | None, int]:
+    """The wheel odometry's scale against the anchors: the sum of the anchors' horizontal chords over the sum of
+    the wheel chain's between the same keys. The anchors are taken in order, each span from one anchor to the first
+    at least min_chord_m away (consecutive keyframes are a few cm apart, where the keyframes' noise would count);
+    a span with a key interval without a wheel factor is left out. (None, 0) without a span."""
+    rel = {i: T for i, T, _ in wheel_f}
+    num = den = 0.0
+    n = 0
+    a, Ta = anchor[0] if anchor else (0, np.eye(4))
+    for b, Tb in anchor[1:]:
+        chord = float(np.linalg.norm(Tb[:2, 3] - Ta[:2, 3]))
+        if chord < min_chord_m:
+            continue
+        if all(i in rel for i in range(a, b)):
+            chain = np.eye(4)
+            for i in range(a, b):
+                chain = chain @ rel[i]
+            num, den, n = num + chord, den + float(np.linalg.norm(chain[:2, 3])), n + 1
+        a, Ta = b, Tb
+    return (num / den if den > 0 else None), n
 
 
 def _camera_anchors(camera: Trajectory, t_keys: F64) -> list[tuple[int, F64]]:
@@ -266,6 +295,12 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
             init_info.update(camera_scale_applied=scale, camera_scale_centre=centre.tolist())
             anchor = [(k, _scaled(T, centre, scale)) for k, T in anchor]
             init = np.stack([_scaled(T, centre, scale) for T in init])
+        if f.wheel_scale_from_anchors and wheel_f:  # the wheels at the anchors' scale, which may just have changed
+            w_scale, n_w = _wheel_scale(wheel_f, anchor)
+            init_info.update(wheel_scale_pairs=n_w)
+            if w_scale is not None and abs(w_scale - 1.0) <= f.camera_scale_max_change:
+                init_info["wheel_scale_applied"] = w_scale
+                wheel_f = [(i, _scaled_rel(T, w_scale), sig) for i, T, sig in wheel_f]
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     for i, T in enumerate(init):
         values.insert(i, gtsam.Pose3(T))

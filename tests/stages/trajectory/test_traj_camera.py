@@ -164,3 +164,36 @@ def test_a_tilted_camera_map_is_not_an_anchor() -> None:
     assert not fused.report["camera_anchored"] and fused.report["n_camera_factors"] == len(t_kf) - 1
     tilt = np.degrees(np.arccos(np.clip(fused.T_world_base[:, 2, 2], -1, 1)))
     assert tilt.max() < 0.5
+
+
+def test_the_wheels_follow_the_rescaled_anchors() -> None:
+    """The demo's camera map has the wheel odometry's scale, 1.2 % short here for both. The lidar map measures the
+    scale and the anchors are rescaled by it (camera_scale); wheels left at their old scale pull the graph back
+    toward it (here 3 % of the correction, about a tenth on the demo dates), wheels scaled to the anchors' travel do not."""
+    from pipeline.types import Odometry
+    from stages.sfm.sim3 import umeyama
+
+    path = survey_path()
+    true_wheel, _ = wheel_odometry(path, scale_sigma=0.0, yaw_sigma_per_m=0.0)
+    short = 0.988
+    wheel = Odometry(t=true_wheel.t, x=short * true_wheel.x, y=short * true_wheel.y, yaw=true_wheel.yaw)
+    t_kf = np.arange(0.0, path.duration, 0.5)
+    T_kf = path.T_world_base(t_kf)
+    centre = T_kf[:, :3, 3].mean(axis=0)
+    T_kf[:, :3, 3] = centre + short * (T_kf[:, :3, 3] - centre)
+    camera = camera_base_trajectory(t_kf, T_kf @ T_BASE_CAM, T_BASE_CAM)
+    keys = keys_with_keyframes(true_wheel.t[::2], camera.t)
+    got = {}
+    for on in (False, True):
+        cfg = TrajectoryConfig()
+        cfg.fusion.wheel_scale_from_anchors = on
+        fused = fuse_trajectory(keys, cfg, wheel=wheel, camera=camera, camera_scale=1 / short)
+        truth = path.T_world_base(fused.t)[:, :3, 3]
+        got[on] = umeyama(truth, fused.T_world_base[:, :3, 3]).scale
+        if on:
+            assert fused.report["wheel_scale_applied"] == pytest.approx(1 / short, abs=2e-4)
+            assert fused.report["wheel_scale_pairs"] > 10
+    print(f"\nscale of the fused trajectory against the truth: wheels unscaled {got[False]:.5f}, "
+          f"scaled to the anchors {got[True]:.5f}")
+    assert abs(got[False] - 1.0) > 2.5e-4  # measured 0.99964
+    assert abs(got[True] - 1.0) < 5e-5  # measured 1.00000
