@@ -17,13 +17,33 @@ from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
 
 
-def ensure_dagster_home(home: Path, profile: str | None = None) -> None:
-    """Create DAGSTER_HOME with the profile's dagster.yaml (workflows.profiles) unless one is there (it is kept)."""
+STORAGE_READY = ".storage_ready"  # in DAGSTER_HOME: its sqlite storage has been created
+
+
+def ensure_dagster_home(home: Path, profile: str | None = None, wait_s: float = 600.0) -> None:
+    """Create DAGSTER_HOME with the profile's dagster.yaml (workflows.profiles) unless one is there (it is kept), and
+    its sqlite storage (when the yaml names no other), under a lock on DAGSTER_HOME/.init.lock.
+
+    Two `farmmap map` commands started at once on a fresh machine both created Dagster's sqlite tables, and one died
+    with "table secondary_indexes already exists". The first now creates them while the other waits (up to wait_s,
+    else StoreLocked naming the holder); afterwards the marker file STORAGE_READY skips the lock."""
+    import yaml
+
+    from pipeline.store.lock import local_lock
     from workflows.profiles import instance_yaml, load_profile
 
     home.mkdir(parents=True, exist_ok=True)
-    if not (home / "dagster.yaml").exists():
-        (home / "dagster.yaml").write_text(instance_yaml(load_profile(profile)))
+    if (home / STORAGE_READY).exists() and (home / "dagster.yaml").exists():
+        return
+    with local_lock(str(home / ".init.lock"), wait_s):
+        if not (home / "dagster.yaml").exists():
+            (home / "dagster.yaml").write_text(instance_yaml(load_profile(profile)))
+        if (home / STORAGE_READY).exists():
+            return
+        if "storage" not in (yaml.safe_load((home / "dagster.yaml").read_text()) or {}):  # sqlite under home
+            with dg.DagsterInstance.from_config(str(home)) as instance:
+                instance.get_dynamic_partitions(surveys.name)  # touches the run, event and schedule storages
+        (home / STORAGE_READY).touch()
 
 
 # Dagster's console logger prints every event at DEBUG; the CLI shows its own progress instead.

@@ -57,3 +57,31 @@ def test_the_definitions_take_the_executor_of_the_profile():
     for name, executor in (("local", "farmmap_multiprocess"), ("cluster", "farmmap_celery")):
         job = build_definitions(profile=name).resolve_job_def("map_survey")
         assert job.executor_def.name == executor
+
+
+def test_a_fresh_dagster_home_is_created_once_under_its_lock(tmp_path: Path) -> None:
+    """Two commands starting at once on a fresh machine: the one that finds the lock held waits for the storage the
+    other creates (before, both created the sqlite tables and one died: "table secondary_indexes already exists")."""
+    import threading
+
+    import dagster as dg
+
+    from pipeline.store.errors import StoreLocked
+    from pipeline.store.lock import local_lock
+    from workflows.run import STORAGE_READY
+
+    home = tmp_path / "home"
+    home.mkdir()
+    done = threading.Event()
+    with local_lock(str(home / ".init.lock"), 1.0):  # another command is creating it
+        with pytest.raises(StoreLocked, match="init.lock"):
+            ensure_dagster_home(home, wait_s=0.2)
+        waiter = threading.Thread(target=lambda: (ensure_dagster_home(home), done.set()))
+        waiter.start()
+        waiter.join(0.5)
+        assert not done.is_set() and not (home / STORAGE_READY).exists()
+    waiter.join(60)
+    assert done.is_set() and (home / STORAGE_READY).exists()
+    with dg.DagsterInstance.from_config(str(home)) as instance:  # the storage is there and opens
+        assert instance.get_dynamic_partitions("surveys") == []
+    ensure_dagster_home(home)  # the marker: no lock, nothing rewritten
