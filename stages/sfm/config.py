@@ -204,8 +204,22 @@ class SfmConfig(BaseModel):
         "the white-noise rotation uncertainty, while fields are rarely sloped this much."
     )
     # --- runtime ---
-    num_threads: int = Field(default=2, ge=1, description="Threads for pycolmap extraction, matching and bundle adjustment.")
+    num_threads: int = Field(default=2, ge=1, description="Threads for pycolmap extraction, matching and bundle "
+                             "adjustment when not `deterministic`.")
+    deterministic: bool = Field(
+        default=True,
+        description="Run pycolmap on one thread, so that one survey gives one camera map. With threads, extraction "
+        "numbers the images in the order they finish (neighbouring keyframes swapped ids between two runs) and "
+        "matching and mapping are not deterministic either: the same survey gave camera maps whose lidar maps "
+        "localised the L-PC at 5.1 / 15.5 and 6.6 / 18.6 mm (2018-05-04). Cost on the quick preset's survey: "
+        "sfm_plan 9.9 -> 14.1 s, the map 25 -> 29 s.",
+    )
     random_seed: int = Field(default=0, ge=0, description="Seed of pycolmap's RANSAC and of the georegistration RANSAC.")
+
+    @property
+    def threads(self) -> int:
+        """Threads for pycolmap's extraction, matching, mapping and bundle adjustment: 1 when `deterministic`."""
+        return 1 if self.deterministic else self.num_threads
 
     @field_validator(*OPTION_STRUCTS)
     @classmethod

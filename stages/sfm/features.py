@@ -87,7 +87,7 @@ def extract(database_path: Path, image_dir: Path, names: Sequence[str], config: 
         if config.focal_length_factor is not None:
             reader.default_focal_length_factor = config.focal_length_factor
     extraction = build_options("extraction_options", config.extraction_options)
-    extraction.num_threads = config.num_threads
+    extraction.num_threads = config.threads
     extraction.use_gpu = False
     extraction.sift.max_num_features = config.max_num_features
     if config.max_image_size_px is not None:
@@ -131,14 +131,14 @@ def match(database_path: Path, config: SfmConfig, spatial: bool) -> dict[str, ob
     pycolmap, so the spatial pass only adds loop pairs.
     """
     matching = build_options("matching_options", config.matching_options)
-    matching.num_threads = config.num_threads
+    matching.num_threads = config.threads
     matching.use_gpu = False
     verification = build_options("verification_options", config.verification_options)
     verification.ransac.num_threads = 1
     verification.ransac.random_seed = config.random_seed
     pairing = pycolmap.SequentialPairingOptions(overlap=config.sequential_overlap,
                                                 quadratic_overlap=config.quadratic_overlap,
-                                                num_threads=config.num_threads)
+                                                num_threads=config.threads)
     loops = "none"
     if config.vocab_tree_path is not None:
         pairing.loop_detection = True
@@ -155,7 +155,7 @@ def match(database_path: Path, config: SfmConfig, spatial: bool) -> dict[str, ob
             loop_verification.ransac.random_seed = config.random_seed
             spatial_pairing = pycolmap.SpatialPairingOptions(max_distance=config.spatial_max_distance_m,
                                                              max_num_neighbors=config.spatial_max_num_neighbors,
-                                                             ignore_z=config.spatial_ignore_z, num_threads=config.num_threads)
+                                                             ignore_z=config.spatial_ignore_z, num_threads=config.threads)
             pycolmap.match_spatial(database_path, matching_options=matching, pairing_options=spatial_pairing,
                                    verification_options=loop_verification, device=pycolmap.Device.cpu)
             loops = "gnss_spatial" if loops == "none" else loops + "+gnss_spatial"

@@ -76,7 +76,7 @@ def _incremental(database_path: Path, image_dir: Path, names: list[str], out_dir
                  refine: bool, calibrated: bool) -> tuple[pycolmap.Reconstruction | None, dict[str, object]]:
     """pycolmap.incremental_mapping on one tile; the largest model and how its initial pair was found."""
     options = build_options("incremental_options", config.incremental_options)
-    options.num_threads = config.num_threads
+    options.num_threads = config.threads
     options.random_seed = config.random_seed
     options.image_names = names
     options.min_model_size = min(options.min_model_size, len(names))
@@ -130,7 +130,7 @@ def _global(database_path: Path, image_dir: Path, names: list[str], out_dir: Pat
     if not hasattr(pycolmap, "global_mapping"):
         raise SfmError(f"mapper: 'global' needs pycolmap.global_mapping, absent in pycolmap {pycolmap.__version__}")
     options = build_options("global_options", config.global_options)
-    options.num_threads = config.num_threads
+    options.num_threads = config.threads
     options.random_seed = config.random_seed
     options.image_names = names
     options.min_model_size = min(options.min_model_size, len(names))

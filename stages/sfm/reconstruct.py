@@ -215,9 +215,9 @@ def naive_reconstruction(image_dir: Path, names: Sequence[str], work_dir: Path, 
     database_path = work_dir / "database.db"
     t0 = time.perf_counter()
     extract(database_path, image_dir, names, config, calibration)
-    matching = pycolmap.FeatureMatchingOptions(num_threads=config.num_threads, use_gpu=False)
+    matching = pycolmap.FeatureMatchingOptions(num_threads=config.threads, use_gpu=False)
     pycolmap.match_exhaustive(database_path, matching_options=matching, device=pycolmap.Device.cpu)
-    options = pycolmap.IncrementalPipelineOptions(num_threads=config.num_threads, random_seed=config.random_seed)
+    options = pycolmap.IncrementalPipelineOptions(num_threads=config.threads, random_seed=config.random_seed)
     options.min_model_size = min(options.min_model_size, len(names))
     out = work_dir / "sparse"
     out.mkdir(exist_ok=True)

@@ -126,7 +126,7 @@ def merge_tiles(models: Sequence[pycolmap.Reconstruction | None], tiles: Sequenc
         warnings.append(f"{len(components)} disconnected tile components; kept the largest "
                         f"({best.num_reg_images()} keyframes)")
     out_dir.mkdir(parents=True, exist_ok=True)
-    options = pycolmap.IncrementalPipelineOptions(num_threads=config.num_threads, random_seed=config.random_seed)
+    options = pycolmap.IncrementalPipelineOptions(num_threads=config.threads, random_seed=config.random_seed)
     try:
         merged = pycolmap.triangulate_points(best, database_path, image_dir, out_dir, clear_points=True,
                                              options=options, refine_intrinsics=refine)
@@ -134,7 +134,7 @@ def merge_tiles(models: Sequence[pycolmap.Reconstruction | None], tiles: Sequenc
             ba = pycolmap.BundleAdjustmentOptions()
             ba.refine_focal_length = ba.refine_extra_params = refine
             ba.refine_principal_point = False
-            ba.ceres.solver_options.num_threads = config.num_threads
+            ba.ceres.solver_options.num_threads = config.threads
             pycolmap.bundle_adjustment(merged, ba)
         # as COLMAP's mapper does after a global BA: points the merge left far off their observations (a diverged
         # track once gave the merged walk a mean reprojection error of 3e150 px) or badly triangulated are dropped
