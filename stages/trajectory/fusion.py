@@ -164,13 +164,6 @@ def _scaled(T: F64, centre: F64, scale: float) -> F64:
     return out
 
 
-def _scaled_rel(T: F64, scale: float) -> F64:
-    """Relative pose T (4, 4) with its translation scaled."""
-    out = T.copy()
-    out[:3, 3] *= scale
-    return out
-
-
 def _median_tilt_deg(camera: Trajectory) -> float:
     """Median angle (deg) between the camera map's base_link up axes and ENU up."""
     up = np.asarray(camera.T_world_base)[:, 2, 2]
@@ -300,7 +293,7 @@ def fuse_trajectory(t_keys: F64, config: TrajectoryConfig, *, lidar: OdometryRes
             init_info.update(wheel_scale_pairs=n_w)
             if w_scale is not None and abs(w_scale - 1.0) <= f.camera_scale_max_change:
                 init_info["wheel_scale_applied"] = w_scale
-                wheel_f = [(i, _scaled_rel(T, w_scale), sig) for i, T, sig in wheel_f]
+                wheel_f = [(i, _scaled(T, np.zeros(3), w_scale), sig) for i, T, sig in wheel_f]
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     for i, T in enumerate(init):
         values.insert(i, gtsam.Pose3(T))
