@@ -94,6 +94,14 @@ class PlantsConfig(BaseModel):
         description="Detected plants closer than this fraction of the median nearest-neighbour distance are one "
         "plant (a lobe split off a large one); 0: only plants whose circles hold each other's centre are merged.",
     )
+    merge_lobe_radius_fraction: float = Field(
+        0.4,
+        ge=0,
+        lt=1,
+        description="A detected plant whose circle overlaps a neighbour's whose R is more than 1 / this its own is a lobe "
+        "of that neighbour, and joins it (2018-07-08 with the 3-D lidar alone: 29 points, R 8.7 cm, 31 cm from a "
+        "plant of R 28 cm, whose true R is 34 cm); 0: no such rule. Touching plants of a row are of about one size.",
+    )
     min_plant_points: int = Field(
         7,
         ge=1,

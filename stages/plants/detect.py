@@ -251,13 +251,17 @@ def _merge_nested(found: list[tuple[NDArray[np.float64], float, NDArray[np.float
     Plants closer than `merge_spacing_fraction` of the median distance from a plant to its nearest neighbour (at
     least MIN_SPACING_PLANTS plants) are merged too: the plants of a row stand at about one spacing, and a lobe cut
     off a large plant lies at a fraction of it even when its centre falls just outside the rest's circle (demo
-    2018-06-15: a 22 cm plant as 17 cm + 6 cm, 17.8 cm apart, at a 45 cm spacing)."""
+    2018-06-15: a 22 cm plant as 17 cm + 6 cm, 17.8 cm apart, at a 45 cm spacing).
+
+    A plant whose circle overlaps a neighbour's R times more than `merge_lobe_radius_fraction` its own joins it as
+    well: a lobe seen apart from a large plant whose R came out short, its centre outside that circle and beyond
+    the spacing rule's reach (2018-07-08, the 3-D lidar alone). Plants of a row touch at about their own size."""
     found = list(found)
-    n = 0
     close = 0.0
     if config.merge_spacing_fraction > 0 and len(found) >= MIN_SPACING_PLANTS:
         c0 = np.array([f[0] for f in found])
         close = config.merge_spacing_fraction * float(np.median(cKDTree(c0).query(c0, k=2)[0][:, 1]))
+    n = 0
     while len(found) > 1:
         c = np.array([f[0] for f in found])
         r = np.array([f[1] for f in found])
@@ -274,7 +278,38 @@ def _merge_nested(found: list[tuple[NDArray[np.float64], float, NDArray[np.float
         found[i] = (centre, radius, pts)
         del found[j]
         n += 1
-    return found, n
+    return _with_lobes(found, n, config)
+
+
+def _with_lobes(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], n: int, config: PlantsConfig
+                ) -> tuple[list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], int]:
+    """The plants with each lobe (under merge_lobe_radius_fraction of an overlapping neighbour's R) joined to its
+    nearest such neighbour, in one pass: a plant that takes a lobe is measured again, but is not judged a lobe of
+    another (a merged plant's R must not make its neighbours lobes in turn); n plus the lobes joined."""
+    frac = config.merge_lobe_radius_fraction
+    if frac <= 0 or len(found) < 2:
+        return found, n
+    c = np.array([f[0] for f in found])
+    r = np.array([f[1] for f in found])
+    dist, idx = cKDTree(c).query(c, k=min(len(found), 8))
+    host = np.full(len(found), -1)
+    for j in np.argsort(r):  # the smallest first
+        for d, i in zip(dist[j, 1:], idx[j, 1:]):
+            if host[i] < 0 and r[j] < frac * r[i] and d < r[i] + r[j] and not (host == j).any():
+                host[j] = i
+                break
+    if not (host >= 0).any():
+        return found, n
+    out = []
+    for i, (ci, ri, pi) in enumerate(found):
+        if host[i] >= 0:
+            continue
+        lobes = np.flatnonzero(host == i)
+        if len(lobes):
+            pi = np.concatenate([pi, *(found[j][2] for j in lobes)])
+            ci, ri = _measure(pi[:, :2], pi[:, 2], config.centre_method, config.trim_points, config.trim_m)
+        out.append((ci, ri, pi))
+    return out, n + int((host >= 0).sum())
 
 
 def _outside_neighbours(

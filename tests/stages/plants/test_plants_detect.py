@@ -171,10 +171,35 @@ def test_a_lobe_cut_off_a_large_plant_is_merged_at_a_fraction_of_the_row_spacing
     lobed = [*row, plant(_disc(rng, 0.45 * 6, 0.0, 0.17)), plant(_disc(rng, 0.45 * 6 + 0.178, 0.0, 0.06, 80))]
     merged, n = _merge_nested(lobed, config)
     assert n == 1 and len(merged) == 7 and len(merged[-1][2]) == 380
-    kept, n = _merge_nested(lobed, config.model_copy(update={"merge_spacing_fraction": 0.0}))
+    kept, n = _merge_nested(lobed, config.model_copy(update={"merge_spacing_fraction": 0.0,
+                                                             "merge_lobe_radius_fraction": 0.0}))
     assert n == 0 and len(kept) == 8  # the rule of nested circles alone keeps the lobe apart
     kept, n = _merge_nested(row, config)
     assert n == 0 and len(kept) == 6
+
+
+def test_a_small_lobe_overlapping_a_large_plant_joins_it_and_a_smaller_touching_plant_does_not() -> None:
+    """2018-07-08 with the 3-D lidar alone: a lobe of 29 points, R 8.7 cm, 31 cm from a plant whose R came out at
+    28 cm (34 cm true): its centre outside that circle and beyond the spacing rule (0.5 x 0.6 m). It overlaps the
+    plant and is under 0.4 of its R, so it joins it; a plant of R 15 cm touching the next one (outlines overlapping
+    by 1 cm) is over 0.4 of its R and stays."""
+    from stages.plants.detect import _measure, _merge_nested
+
+    rng = np.random.default_rng(7)
+    config = PlantsConfig()
+
+    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
+        return c, r, p
+    row = [plant(_disc(rng, 0.6 * k, 0.0, 0.28)) for k in range(6)]
+    lobe = plant(_disc(rng, 0.6 * 2 + 0.03, 0.31, 0.087, 29))
+    merged, n = _merge_nested([*row, lobe], config)
+    assert n == 1 and len(merged) == 6 and len(merged[2][2]) == 329
+    kept, n = _merge_nested([*row, lobe], config.model_copy(update={"merge_lobe_radius_fraction": 0.0}))
+    assert n == 0 and len(kept) == 7  # the nested and spacing rules alone leave it apart
+    smaller = plant(_disc(rng, 0.6 * 5 + 0.42, 0.0, 0.15))
+    kept, n = _merge_nested([*row, smaller], config)
+    assert n == 0 and len(kept) == 7
 
 
 def test_balanced_centres_need_the_path_on_both_sides_and_an_evenly_seen_row() -> None:
