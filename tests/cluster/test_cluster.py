@@ -64,7 +64,8 @@ def test_two_dates_through_celery_workers_give_the_local_map(cluster_env: dict[s
 
     resource = resource_from_env()
     config = resource.config()
-    assert config.sfm.num_threads == 1 and config.sfm.tile_keyframes == 26  # tests/cluster/cluster.yaml is in force
+    # cluster.yaml is in force, and pycolmap runs on one thread (sfm.deterministic): the runs compare file by file
+    assert config.sfm.threads == 1 and config.sfm.tile_keyframes == 26
     spec = FieldConfig.from_yaml(field_config_path("demo"))
     for date in DATES:
         simulate_survey(spec, load_config(preset="quick").simulate, dt.date.fromisoformat(date), Path(resource.surveys_root))
