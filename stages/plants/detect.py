@@ -293,10 +293,11 @@ def _with_lobes(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64
     r = np.array([f[1] for f in found])
     dist, idx = cKDTree(c).query(c, k=min(len(found), 8))
     host = np.full(len(found), -1)
+    is_host = np.zeros(len(found), bool)
     for j in np.argsort(r):  # the smallest first
         for d, i in zip(dist[j, 1:], idx[j, 1:]):
-            if host[i] < 0 and r[j] < frac * r[i] and d < r[i] + r[j] and not (host == j).any():
-                host[j] = i
+            if host[i] < 0 and r[j] < frac * r[i] and d < r[i] + r[j] and not is_host[j]:
+                host[j], is_host[i] = i, True
                 break
     if not (host >= 0).any():
         return found, n
