@@ -141,6 +141,16 @@ class PlantsConfig(BaseModel):
     min_plant_spacing_m: float = Field(
         0.12, gt=0, description="Footprint peaks closer than this are always the same plant (the sowing distance floor)."
     )
+    height_seed_spacing_m: float = Field(
+        0.25,
+        ge=0,
+        description="The canopy's height maxima at least this far from every other seed seed plants too (a plant "
+        "between two larger ones it overlaps has no inscribed-radius peak of its own: detect._height_peaks); 0: "
+        "the footprint's peaks alone.",
+    )
+    height_seed_sigma_m: float = Field(
+        0.06, gt=0, description="Gaussian smoothing of the canopy height raster before its maxima are taken."
+    )
     split_method: Literal["power", "kmeans"] = Field(
         "power",
         description="How the points of touching plants are shared out once k is known: 'power' = power diagram of "

@@ -17,7 +17,11 @@ its Gazebo rows). Here k comes from the data:
    into a distance transform (scipy.ndimage.distance_transform_edt); every
    plant is one of its peaks (the centre of the largest disc inside it), and
    two peaks are one plant unless the footprint narrows between them to less
-   than `neck_ratio` of the smaller disc (touching plants meet at a neck);
+   than `neck_ratio` of the smaller disc (touching plants meet at a neck). The
+   canopy's height maxima at least `height_seed_spacing_m` from every such
+   peak seed plants too: a plant between two larger ones that it overlaps has
+   no inscribed-radius peak (2018-07-08: R 22, 28 and 35 cm, the last two
+   overlapping by 20 cm, came out as two), but its top stands over its stem;
 3. the points are assigned to the peaks by the power diagram of the peak
    discs (|p - c|^2 - r^2: the radical axis between touching plants, through
    the points where their outlines meet), then re-assigned with the measured
@@ -110,11 +114,10 @@ class Plant:
     row: int = 0  # 0-based row index in the map's row order
 
 
-def _footprint_peaks(
-    xy: NDArray[np.float64], config: PlantsConfig
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Plant seeds of one group's points xy (M, 2): centres (k, 2) and inscribed radii (k,) of its footprint's
-    merged distance-transform peaks."""
+def _footprint(xy: NDArray[np.float64], config: PlantsConfig
+               ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.float64]]:
+    """One group's footprint raster: origin (2,), each point's cell (M, 2) col, row, the closed, filled footprint
+    (rows, cols) and its distance transform (the inscribed radius at each cell, m)."""
     cell = config.footprint_cell_m
     pad = int(np.ceil(config.footprint_closing_m / cell)) + 2
     origin = xy.min(axis=0) - pad * cell
@@ -127,7 +130,17 @@ def _footprint_peaks(
         yy, xx = np.mgrid[-rad : rad + 1, -rad : rad + 1]
         occ = ndi.binary_closing(occ, structure=(xx**2 + yy**2) <= rad * rad)
     occ = ndi.binary_fill_holes(occ)
-    edt = ndi.distance_transform_edt(occ) * cell  # (rows, cols) inscribed radius at each cell
+    return origin, ij, occ, ndi.distance_transform_edt(occ) * cell
+
+
+def _footprint_peaks(
+    xy: NDArray[np.float64], config: PlantsConfig, height: NDArray[np.float64] | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Plant seeds of one group's points xy (M, 2): centres (k, 2) and inscribed radii (k,) of its footprint's
+    merged distance-transform peaks, and of its canopy's height maxima (height (M,): each point's over the soil;
+    None: none) that stand apart from them (_height_peaks)."""
+    cell = config.footprint_cell_m
+    origin, ij, occ, edt = _footprint(xy, config)
     size = max(3, int(config.min_plant_spacing_m / cell) | 1)
     peak = (edt == ndi.maximum_filter(edt, size=size)) & (edt >= config.min_plant_radius_m)
     rr, cc = np.nonzero(peak)
@@ -136,10 +149,43 @@ def _footprint_peaks(
     for r, c in zip(rr[order], cc[order]):
         if all(not _same_plant(edt, (int(r), int(c)), k, config) for k in kept):
             kept.append((int(r), int(c)))
+    if kept and height is not None and config.height_seed_spacing_m > 0:
+        kept += _height_peaks(ij, height, occ, edt, kept, config)
     if not kept:
         return np.zeros((0, 2)), np.zeros(0)
     rc = np.array(kept, dtype=np.int64)  # (k, 2) row, col
     return origin + (rc[:, ::-1] + 0.5) * cell, edt[rc[:, 0], rc[:, 1]]
+
+
+def _height_peaks(ij: NDArray[np.int64], height: NDArray[np.float64], occ: NDArray[np.bool_],
+                  edt: NDArray[np.float64], kept: list[tuple[int, int]], config: PlantsConfig
+                  ) -> list[tuple[int, int]]:
+    """Cells (row, col) of the canopy's height maxima at least height_seed_spacing_m from every seed: a plant's top
+    stands over its stem, and a plant between two larger ones that it overlaps has no inscribed-radius peak of its
+    own (the footprint only widens toward the larger neighbour; 2018-07-08: R 22, 28 and 35 cm in a row, the last
+    two overlapping by 20 cm). The canopy is each cell's highest point, spread over footprint_closing_m (the
+    gaps between sparse points) and smoothed by a Gaussian of height_seed_sigma_m (the leaves' own relief); a
+    maximum counts within height_seed_spacing_m and where the footprint holds a disc of min_plant_radius_m. A
+    false top inside one plant splits it in two parts whose circles hold each other's centres: _merge_nested joins
+    them."""
+    cell = config.footprint_cell_m
+    top = np.zeros(occ.shape)
+    np.maximum.at(top, (ij[:, 1], ij[:, 0]), np.maximum(height, 0.0))
+    rad = max(1, int(round(config.footprint_closing_m / cell)))
+    yy, xx = np.mgrid[-rad : rad + 1, -rad : rad + 1]
+    top = ndi.gaussian_filter(ndi.grey_dilation(top, footprint=(xx**2 + yy**2) <= rad * rad),
+                              config.height_seed_sigma_m / cell)
+    size = max(3, int(config.height_seed_spacing_m / cell) | 1)
+    peak = (top == ndi.maximum_filter(top, size=size)) & occ & (edt >= config.min_plant_radius_m)
+    rr, cc = np.nonzero(peak)
+    seeds = np.array(kept, dtype=np.float64)
+    out: list[tuple[int, int]] = []
+    for i in np.argsort(-top[rr, cc], kind="stable"):
+        here = np.array([rr[i], cc[i]], dtype=np.float64)
+        if float(np.min(np.linalg.norm(seeds - here, axis=1))) * cell >= config.height_seed_spacing_m:
+            out.append((int(rr[i]), int(cc[i])))
+            seeds = np.vstack([seeds, here])
+    return out
 
 
 def _power_labels(
@@ -220,10 +266,11 @@ def evenly_seen(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64
     return out
 
 
-def _split_group(xyz: NDArray[np.float64], config: PlantsConfig) -> list[NDArray[np.int64]]:
-    """Indices into xyz (M, 3) of each plant of one DBSCAN group."""
+def _split_group(xyz: NDArray[np.float64], config: PlantsConfig, height: NDArray[np.float64] | None = None
+                 ) -> list[NDArray[np.int64]]:
+    """Indices into xyz (M, 3) of each plant of one DBSCAN group (height (M,): each point's over the soil)."""
     xy = xyz[:, :2]
-    seeds, seed_r = _footprint_peaks(xy, config)
+    seeds, seed_r = _footprint_peaks(xy, config, height)
     if len(seeds) <= 1:
         return [np.arange(len(xyz))] if len(seeds) == 1 else []
     if config.split_method == "kmeans":  # the seed's K-means: a Voronoi cut between the cluster centroids
@@ -483,7 +530,8 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
     soil = soil_model(all_pts[:, :2], hag, config.soil_cell_m, config.noise_sigmas)
     rel = hag - soil.at(all_pts[:, :2]) if len(all_pts) else hag  # height over the soil level (N,)
     threshold = np.maximum(config.min_height_m, config.noise_sigmas * soil.sigma_at(all_pts[:, :2]))  # (N,)
-    pts = all_pts[~gpc.is_ground & (rel >= threshold)]
+    candidate = ~gpc.is_ground & (rel >= threshold)
+    pts, pts_rel = all_pts[candidate], rel[candidate]
     groups = np.zeros(0, np.int64)
     if len(pts):
         groups = DBSCAN(eps=config.cluster_eps_m, min_samples=config.cluster_min_samples).fit(pts[:, :2]).labels_
@@ -494,7 +542,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         if len(member) < config.min_plant_points:
             continue
         n_groups += 1
-        parts = _split_group(member, config)
+        parts = _split_group(member, config, pts_rel[groups == g])
         n_split += len(parts) > 1
         for idx in parts:
             if len(idx) >= config.min_plant_points:

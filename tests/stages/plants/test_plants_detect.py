@@ -202,6 +202,56 @@ def test_a_small_lobe_overlapping_a_large_plant_joins_it_and_a_smaller_touching_
     assert n == 0 and len(kept) == 7
 
 
+def _dome(rng: np.random.Generator, cx: float, r: float, h: float, shoot: tuple[float, float] | None = None,
+          density: float = 4000.0) -> np.ndarray:
+    """A plant's points (M, 3) at `density` per m^2 over its disc: a dome of height h over the soil at 3 cm, or,
+    with a shoot (distance from the centre, height), a flat top of height h with a taller shoot there."""
+    n = int(density * np.pi * r * r)
+    a, d = rng.uniform(0, 2 * np.pi, n), r * np.sqrt(rng.uniform(0, 1, n))
+    x, y = cx + d * np.cos(a), d * np.sin(a)
+    if shoot is None:
+        return np.column_stack([x, y, 0.03 + h * np.sqrt(np.clip(1 - (d / r) ** 2, 0, 1))])
+    at, tall = shoot
+    return np.column_stack([x, y, 0.03 + h + tall * np.exp(-((x - cx) ** 2 + (y - at) ** 2) / (2 * 0.05**2))])
+
+
+def _split_and_merged(xyz: np.ndarray, config: PlantsConfig) -> tuple[int, list[tuple[np.ndarray, float]]]:
+    """How many parts _split_group cuts one group into, and the plants (centre, R) after _merge_nested."""
+    from stages.plants.detect import _measure, _merge_nested, _split_group
+
+    parts = _split_group(xyz, config, xyz[:, 2] - 0.03)  # height over the soil
+    found = [(*_measure(xyz[i, :2], xyz[i, 2], config.centre_method, config.trim_points, config.trim_m), xyz[i])
+             for i in parts]
+    merged, _ = _merge_nested(found, config)
+    return len(parts), sorted(((c, r) for c, r, _ in merged), key=lambda cr: float(cr[0][0]))
+
+
+def test_a_plant_between_two_it_overlaps_is_seeded_on_its_top() -> None:
+    """2018-07-08: three plants of a row, R 22, 28 and 35 cm, the last two overlapping by 20 cm, came out as two.
+    The footprint's inscribed radius only rises from the middle plant toward the larger one, so it has no peak of
+    its own; its top does. Without the height seeds the test finds two plants."""
+    rng = np.random.default_rng(11)
+    trio = [(0.0, 0.22, 0.28), (0.47, 0.28, 0.30), (0.90, 0.35, 0.31)]  # centre x, R, height: 0.47 + 0.28 - 0.20
+    xyz = np.concatenate([_dome(rng, c, r, h) for c, r, h in trio])
+    n, plants = _split_and_merged(xyz, PlantsConfig())
+    assert n == 3 and len(plants) == 3
+    for (c, r), (cx, rt, _) in zip(plants, trio):
+        assert np.hypot(c[0] - cx, c[1]) < 0.02 and abs(r - rt) < 0.02
+    n, plants = _split_and_merged(xyz, PlantsConfig(height_seed_spacing_m=0.0))
+    assert n == 2 and len(plants) == 2  # the footprint's peaks alone
+
+
+def test_a_tall_shoot_at_a_plants_edge_seeds_a_part_that_merges_back() -> None:
+    """A shoot 27 cm from the centre of a flat-topped plant of R 35 cm is a height maximum beyond
+    height_seed_spacing_m: it seeds a part, whose centre lies inside the plant's circle, so the nested merge joins
+    them into one plant."""
+    rng = np.random.default_rng(12)
+    xyz = _dome(rng, 0.0, 0.35, 0.30, shoot=(0.27, 0.15))
+    n, plants = _split_and_merged(xyz, PlantsConfig())
+    assert n == 2 and len(plants) == 1
+    assert np.hypot(*plants[0][0]) < 0.02 and abs(plants[0][1] - 0.35) < 0.01
+
+
 def test_balanced_centres_need_the_path_on_both_sides_and_an_evenly_seen_row() -> None:
     """centre_method 'balanced' takes the centroid only where the surveyed path passes on both sides of a plant and
     its row is not seen clearly more from one side; a lane on one side, no path, or a row whose plants show only
