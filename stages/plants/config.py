@@ -230,6 +230,13 @@ class PlantsConfig(BaseModel):
         description="Radius = this quantile of the points' horizontal distance to the centre (1.0: the enveloping "
         "cylinder of the seed, the maximum).",
     )
+    min_row_plants: int = Field(
+        3,
+        ge=0,
+        description="Where the map holds at least two rows of this many plants, detections in a row of fewer (a gap "
+        "wider than row_gap_m across from every other plant) are not crop plants and are dropped, counted as "
+        "n_off_row_dropped (2018-06-15: the soil band's top on a lane, 1 m from either row); 0 or 1: no such rule.",
+    )
     row_gap_m: float = Field(
         0.25,
         gt=0,

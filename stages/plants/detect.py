@@ -38,7 +38,8 @@ its Gazebo rows). Here k comes from the data:
    posts, walls: a young plant seen at its top alone is slender but short), no
    top out of the soil band round it or R under `min_radius_m` (specks of the
    band), or standing where the ground model is steeper than
-   `max_ground_slope` (a ditch's bank);
+   `max_ground_slope` (a ditch's bank), or off the crop rows (in a row of
+   fewer than `min_row_plants` plants: _in_rows);
 6. R is grown by `radius_voxel_fraction` of the G-PC's voxel: a voxel grid
    keeps centroids, inside the plant's outline.
 
@@ -517,6 +518,21 @@ def _ground_slope(gpc: GpcLike, xy: NDArray[np.float64], step: float) -> NDArray
     return np.hypot(gx, gy) / (2 * step)
 
 
+def _in_rows(kept: list, config: PlantsConfig) -> tuple[list, int]:
+    """The plants (entries whose first item is the centre (2,)) that stand in a crop row, and how many did not: where
+    the map holds at least two rows of `min_row_plants` plants, a row of fewer (geometry.row_order: a gap of more
+    than row_gap_m across) is not a crop row (2018-06-15: the soil band's top, 10 cm from the driven path at a
+    lane's end, 1 m from either row, R 5 cm and 7 cm tall, the map's only false plant). Fewer full rows: no rule."""
+    if config.min_row_plants <= 1 or len(kept) < 2 * config.min_row_plants:
+        return kept, 0
+    _, rows = row_order(np.array([k[0] for k in kept]).reshape(-1, 2), config.row_gap_m)
+    size = np.bincount(rows)
+    if int((size >= config.min_row_plants).sum()) < 2:
+        return kept, 0
+    ok = size[rows] >= config.min_row_plants
+    return [k for k, keep in zip(kept, ok) if keep], int((~ok).sum())
+
+
 def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | None = None,
                   path_xy: NDArray[np.float64] | None = None, voxel_m: float = 0.0) -> list[Plant]:
     """Plants of a G-PC, in row order with ids p0001...; fills `report` (counts, timings) when given.
@@ -603,6 +619,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
             continue
         n_centroid += int(both[i])
         kept.append((c, radius, height, zg, p, axis))
+    kept, n_off_row = _in_rows(kept, config)
     centres = np.array([k[0] for k in kept]).reshape(-1, 2)
     radii, axes = np.array([k[1] for k in kept]), np.array([k[5] for k in kept]).reshape(-1, 2)
     order, rows = row_order(centres, config.row_gap_m)
@@ -627,6 +644,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
                 "n_low_dropped": n_low,
                 "n_steep_dropped": n_steep,
                 "n_far_dropped": n_far,
+                "n_off_row_dropped": n_off_row,
                 "n_centroid_centres": n_centroid,
                 "n_plants": len(plants),
                 "n_rows": int(rows.max()) + 1 if len(rows) else 0,

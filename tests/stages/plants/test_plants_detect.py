@@ -309,3 +309,19 @@ def test_upper_centre_follows_the_stem_of_the_simulators_cabbages() -> None:
     print("\nmedian centre error (cm):", {k: round(v, 2) for k, v in med.items()}, "over", len(errors["upper"]))
     assert len(errors["upper"]) >= 30
     assert med["upper"] < 0.9 * min(med["circle"], med["centroid"]) and med["upper"] < 1.0
+
+
+def test_a_detection_off_the_crop_rows_is_dropped() -> None:
+    """2018-06-15: the soil band's top on a lane, 1 m from either row, was the map's one false plant. Two rows of
+    ten plants keep every plant; a lone detection between them is no crop row and goes; with min_row_plants 0, or
+    without two full rows, nothing goes."""
+    from stages.plants.detect import _in_rows
+
+    rows = [(np.array([0.45 * k, y]), k) for y in (0.0, 2.0) for k in range(10)]
+    lone = (np.array([5.2, 1.0]), -1)
+    kept, n = _in_rows([*rows, lone], PlantsConfig())
+    assert n == 1 and len(kept) == 20 and all(k[1] >= 0 for k in kept)
+    kept, n = _in_rows([*rows, lone], PlantsConfig(min_row_plants=0))
+    assert n == 0 and len(kept) == 21
+    kept, n = _in_rows([*rows[:10], lone, (np.array([0.0, 2.0]), -2)], PlantsConfig())
+    assert n == 0 and len(kept) == 12  # one full row: nothing to tell a row from
