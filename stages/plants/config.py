@@ -144,9 +144,9 @@ class PlantsConfig(BaseModel):
     height_seed_spacing_m: float = Field(
         0.25,
         ge=0,
-        description="The canopy's height maxima at least this far from every other seed seed plants too (a plant "
-        "between two larger ones it overlaps has no inscribed-radius peak of its own: detect._height_peaks); 0: "
-        "the footprint's peaks alone.",
+        description="A maximum of the canopy's height at least this far from every other seed is a plant's seed "
+        "too (a plant between two larger ones it overlaps has no inscribed-radius peak of its own: "
+        "detect._height_peaks); 0: the footprint's peaks alone.",
     )
     height_seed_sigma_m: float = Field(
         0.06, gt=0, description="Gaussian smoothing of the canopy height raster before its maxima are taken."
