@@ -102,6 +102,14 @@ class PlantsConfig(BaseModel):
         "of that neighbour, and joins it (2018-07-08 with the 3-D lidar alone: 29 points, R 8.7 cm, 31 cm from a "
         "plant of R 28 cm, whose true R is 34 cm); 0: no such rule. Touching plants of a row are of about one size.",
     )
+    merge_lobe_contact_m: float = Field(
+        0.1,
+        ge=0,
+        description="A lobe (merge_lobe_radius_fraction) also joins a neighbour whose circle it does not overlap when "
+        "their points come this close (twice cluster_eps_m): a plant seen by one lidar kind alone can measure its R "
+        "a few cm short (2018-06-15, the 3-D lidar alone: three leaf fragments of 8-16 points, R 1-2.5 cm, 1-4 cm "
+        "outside the circles of the plants they hang from, 0-5.1 cm from their points); 0: circles only.",
+    )
     min_plant_points: int = Field(
         7,
         ge=1,

@@ -331,9 +331,10 @@ def _merge_nested(found: list[tuple[NDArray[np.float64], float, NDArray[np.float
 
 def _with_lobes(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], n: int, config: PlantsConfig
                 ) -> tuple[list[tuple[NDArray[np.float64], float, NDArray[np.float64]]], int]:
-    """The plants with each lobe (under merge_lobe_radius_fraction of an overlapping neighbour's R) joined to its
-    nearest such neighbour, in one pass: a plant that takes a lobe is measured again, but is not judged a lobe of
-    another (a merged plant's R must not make its neighbours lobes in turn); n plus the lobes joined."""
+    """The plants with each lobe (under merge_lobe_radius_fraction of a touching neighbour's R: their circles overlap,
+    or their points come within merge_lobe_contact_m) joined to its nearest such neighbour, in one pass: a plant that
+    takes a lobe is measured again, but is not judged a lobe of another (a merged plant's R must not make its
+    neighbours lobes in turn); n plus the lobes joined."""
     frac = config.merge_lobe_radius_fraction
     if frac <= 0 or len(found) < 2:
         return found, n
@@ -342,9 +343,17 @@ def _with_lobes(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64
     dist, idx = cKDTree(c).query(c, k=min(len(found), 8))
     host = np.full(len(found), -1)
     is_host = np.zeros(len(found), bool)
+    contact = config.merge_lobe_contact_m
+
+    def touching(i: int, j: int, d: float) -> bool:  # circles overlapping, or points within `contact`
+        if d < r[i] + r[j]:
+            return True
+        return contact > 0 and d < r[i] + r[j] + contact and float(
+            cKDTree(found[i][2][:, :2]).query(found[j][2][:, :2], distance_upper_bound=contact)[0].min()) <= contact
+
     for j in np.argsort(r):  # the smallest first
         for d, i in zip(dist[j, 1:], idx[j, 1:]):
-            if host[i] < 0 and r[j] < frac * r[i] and d < r[i] + r[j] and not is_host[j]:
+            if host[i] < 0 and r[j] < frac * r[i] and not is_host[j] and touching(int(i), int(j), float(d)):
                 host[j], is_host[i] = i, True
                 break
     if not (host >= 0).any():

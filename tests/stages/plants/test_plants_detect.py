@@ -325,3 +325,29 @@ def test_a_detection_off_the_crop_rows_is_dropped() -> None:
     assert n == 0 and len(kept) == 21
     kept, n = _in_rows([*rows[:10], lone, (np.array([0.0, 2.0]), -2)], PlantsConfig())
     assert n == 0 and len(kept) == 12  # one full row: nothing to tell a row from
+
+
+def test_a_leaf_fragment_whose_points_touch_a_plant_joins_it_though_the_circles_do_not_overlap() -> None:
+    """2018-06-15 with the 3-D lidar alone: a fragment of 11 points, R 1.2 cm, 2.5 cm outside the circle of the plant
+    it hangs from (R 22.5 cm, measured short), its points 5 cm from the plant's. merge_lobe_contact_m joins it; a
+    plant as small whose points stay 15 cm away does not join."""
+    from stages.plants.detect import _measure, _merge_nested
+
+    rng = np.random.default_rng(9)
+    config = PlantsConfig()
+
+    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
+        return c, r, p
+    row = [plant(_disc(rng, 0.5 * k, 0.0, 0.225)) for k in range(6)]
+    bridge = np.array([[1.0, 0.25, 0.05]])  # the host's outermost leaf point, on its circle's edge
+    host = plant(np.vstack([row[2][2], bridge]))
+    fragment = plant(_disc(rng, 1.0, 0.30, 0.012, 11))  # its points ~5 cm from the bridge, its circle 1-3 cm out
+    assert np.hypot(*(fragment[0] - host[0])) > fragment[1] + host[1]
+    merged, n = _merge_nested([*row[:2], host, *row[3:], fragment], config)
+    assert n == 1 and len(merged) == 6
+    kept, n = _merge_nested([*row[:2], host, *row[3:], fragment], config.model_copy(update={"merge_lobe_contact_m": 0.0}))
+    assert n == 0 and len(kept) == 7
+    apart = plant(_disc(rng, 1.0, 0.42, 0.012, 11))  # 15 cm beyond the host's points
+    kept, n = _merge_nested([*row[:2], host, *row[3:], apart], config)
+    assert n == 0 and len(kept) == 7
