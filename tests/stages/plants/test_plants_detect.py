@@ -139,19 +139,25 @@ def _disc(rng: np.random.Generator, cx: float, cy: float, r: float, n: int = 300
     return np.column_stack([cx + d * np.cos(a), cy + d * np.sin(a), rng.uniform(0.02, 0.08, n)])
 
 
+def _plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """One detected plant (centre, R, points) of points p (M, 3), measured with the default config."""
+    from stages.plants.detect import _measure
+
+    config = PlantsConfig()
+    c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
+    return c, r, p
+
+
 def test_a_split_off_lobe_is_merged_back_and_touching_plants_are_not() -> None:
-    from stages.plants.detect import _measure, _merge_nested
+    from stages.plants.detect import _merge_nested
 
     rng = np.random.default_rng(3)
     config = PlantsConfig()
 
-    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
-        return c, r, p
-    lobe = [plant(_disc(rng, 0.0, 0.0, 0.05)), plant(_disc(rng, 0.03, 0.0, 0.02, 80))]  # its centre inside the plant
+    lobe = [_plant(_disc(rng, 0.0, 0.0, 0.05)), _plant(_disc(rng, 0.03, 0.0, 0.02, 80))]  # its centre inside the plant
     merged, n = _merge_nested(lobe, config)
     assert n == 1 and len(merged) == 1 and len(merged[0][2]) == 380 and merged[0][1] == pytest.approx(0.05, abs=0.005)
-    touching = [plant(_disc(rng, 0.0, 0.0, 0.045)), plant(_disc(rng, 0.09, 0.0, 0.045))]  # outlines meet
+    touching = [_plant(_disc(rng, 0.0, 0.0, 0.045)), _plant(_disc(rng, 0.09, 0.0, 0.045))]  # outlines meet
     kept, n = _merge_nested(touching, config)
     assert n == 0 and len(kept) == 2
 
@@ -159,16 +165,13 @@ def test_a_split_off_lobe_is_merged_back_and_touching_plants_are_not() -> None:
 def test_a_lobe_cut_off_a_large_plant_is_merged_at_a_fraction_of_the_row_spacing() -> None:
     """2018-06-15: a 22 cm plant came out as 17 cm + 6 cm parts 17.8 cm apart (the lobe's centre just outside the
     rest's circle), at a 45 cm spacing; plants of the row that touch (radius 23 cm, 45 cm apart) stay apart."""
-    from stages.plants.detect import _measure, _merge_nested
+    from stages.plants.detect import _merge_nested
 
     rng = np.random.default_rng(5)
     config = PlantsConfig()
 
-    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
-        return c, r, p
-    row = [plant(_disc(rng, 0.45 * k, 0.0, 0.23)) for k in range(6)]  # touching: outlines overlap by 1 cm
-    lobed = [*row, plant(_disc(rng, 0.45 * 6, 0.0, 0.17)), plant(_disc(rng, 0.45 * 6 + 0.178, 0.0, 0.06, 80))]
+    row = [_plant(_disc(rng, 0.45 * k, 0.0, 0.23)) for k in range(6)]  # touching: outlines overlap by 1 cm
+    lobed = [*row, _plant(_disc(rng, 0.45 * 6, 0.0, 0.17)), _plant(_disc(rng, 0.45 * 6 + 0.178, 0.0, 0.06, 80))]
     merged, n = _merge_nested(lobed, config)
     assert n == 1 and len(merged) == 7 and len(merged[-1][2]) == 380
     kept, n = _merge_nested(lobed, config.model_copy(update={"merge_spacing_fraction": 0.0,
@@ -183,21 +186,18 @@ def test_a_small_lobe_overlapping_a_large_plant_joins_it_and_a_smaller_touching_
     28 cm (34 cm true): its centre outside that circle and beyond the spacing rule (0.5 x 0.6 m). It overlaps the
     plant and is under 0.4 of its R, so it joins it; a plant of R 15 cm touching the next one (outlines overlapping
     by 1 cm) is over 0.4 of its R and stays."""
-    from stages.plants.detect import _measure, _merge_nested
+    from stages.plants.detect import _merge_nested
 
     rng = np.random.default_rng(7)
     config = PlantsConfig()
 
-    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
-        return c, r, p
-    row = [plant(_disc(rng, 0.6 * k, 0.0, 0.28)) for k in range(6)]
-    lobe = plant(_disc(rng, 0.6 * 2 + 0.03, 0.31, 0.087, 29))
+    row = [_plant(_disc(rng, 0.6 * k, 0.0, 0.28)) for k in range(6)]
+    lobe = _plant(_disc(rng, 0.6 * 2 + 0.03, 0.31, 0.087, 29))
     merged, n = _merge_nested([*row, lobe], config)
     assert n == 1 and len(merged) == 6 and len(merged[2][2]) == 329
     kept, n = _merge_nested([*row, lobe], config.model_copy(update={"merge_lobe_radius_fraction": 0.0}))
     assert n == 0 and len(kept) == 7  # the nested and spacing rules alone leave it apart
-    smaller = plant(_disc(rng, 0.6 * 5 + 0.42, 0.0, 0.15))
+    smaller = _plant(_disc(rng, 0.6 * 5 + 0.42, 0.0, 0.15))
     kept, n = _merge_nested([*row, smaller], config)
     assert n == 0 and len(kept) == 7
 
@@ -331,23 +331,20 @@ def test_a_leaf_fragment_whose_points_touch_a_plant_joins_it_though_the_circles_
     """2018-06-15 with the 3-D lidar alone: a fragment of 11 points, R 1.2 cm, 2.5 cm outside the circle of the plant
     it hangs from (R 22.5 cm, measured short), its points 5 cm from the plant's. merge_lobe_contact_m joins it; a
     plant as small whose points stay 15 cm away does not join."""
-    from stages.plants.detect import _measure, _merge_nested
+    from stages.plants.detect import _merge_nested
 
     rng = np.random.default_rng(9)
     config = PlantsConfig()
 
-    def plant(p: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-        c, r = _measure(p[:, :2], p[:, 2], config.centre_method, config.trim_points, config.trim_m)
-        return c, r, p
-    row = [plant(_disc(rng, 0.5 * k, 0.0, 0.225)) for k in range(6)]
+    row = [_plant(_disc(rng, 0.5 * k, 0.0, 0.225)) for k in range(6)]
     bridge = np.array([[1.0, 0.25, 0.05]])  # the host's outermost leaf point, on its circle's edge
-    host = plant(np.vstack([row[2][2], bridge]))
-    fragment = plant(_disc(rng, 1.0, 0.30, 0.012, 11))  # its points ~5 cm from the bridge, its circle 1-3 cm out
+    host = _plant(np.vstack([row[2][2], bridge]))
+    fragment = _plant(_disc(rng, 1.0, 0.30, 0.012, 11))  # its points ~5 cm from the bridge, its circle 1-3 cm out
     assert np.hypot(*(fragment[0] - host[0])) > fragment[1] + host[1]
     merged, n = _merge_nested([*row[:2], host, *row[3:], fragment], config)
     assert n == 1 and len(merged) == 6
     kept, n = _merge_nested([*row[:2], host, *row[3:], fragment], config.model_copy(update={"merge_lobe_contact_m": 0.0}))
     assert n == 0 and len(kept) == 7
-    apart = plant(_disc(rng, 1.0, 0.42, 0.012, 11))  # 15 cm beyond the host's points
+    apart = _plant(_disc(rng, 1.0, 0.42, 0.012, 11))  # 15 cm beyond the host's points
     kept, n = _merge_nested([*row[:2], host, *row[3:], apart], config)
     assert n == 0 and len(kept) == 7
