@@ -344,12 +344,15 @@ def _with_lobes(found: list[tuple[NDArray[np.float64], float, NDArray[np.float64
     host = np.full(len(found), -1)
     is_host = np.zeros(len(found), bool)
     contact = config.merge_lobe_contact_m
+    trees: dict[int, cKDTree] = {}  # a neighbour's points, built once however many lobes it is tested against
 
     def touching(i: int, j: int, d: float) -> bool:  # circles overlapping, or points within `contact`
         if d < r[i] + r[j]:
             return True
-        return contact > 0 and d < r[i] + r[j] + contact and float(
-            cKDTree(found[i][2][:, :2]).query(found[j][2][:, :2], distance_upper_bound=contact)[0].min()) <= contact
+        if contact <= 0 or d >= r[i] + r[j] + contact:
+            return False
+        tree = trees.setdefault(i, cKDTree(found[i][2][:, :2]))
+        return float(tree.query(found[j][2][:, :2], distance_upper_bound=contact)[0].min()) <= contact
 
     for j in np.argsort(r):  # the smallest first
         for d, i in zip(dist[j, 1:], idx[j, 1:]):
@@ -563,11 +566,12 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
     found: list[tuple[NDArray[np.float64], float, NDArray[np.float64]]] = []
     n_groups = n_split = 0
     for g in np.unique(groups[groups >= 0]):
-        member = pts[groups == g]
+        in_group = groups == g
+        member = pts[in_group]
         if len(member) < config.min_plant_points:
             continue
         n_groups += 1
-        parts = _split_group(member, config, pts_rel[groups == g])
+        parts = _split_group(member, config, pts_rel[in_group])
         n_split += len(parts) > 1
         for idx in parts:
             if len(idx) >= config.min_plant_points:

@@ -217,11 +217,10 @@ def _dome(rng: np.random.Generator, cx: float, r: float, h: float, shoot: tuple[
 
 def _split_and_merged(xyz: np.ndarray, config: PlantsConfig) -> tuple[int, list[tuple[np.ndarray, float]]]:
     """How many parts _split_group cuts one group into, and the plants (centre, R) after _merge_nested."""
-    from stages.plants.detect import _measure, _merge_nested, _split_group
+    from stages.plants.detect import _merge_nested, _split_group
 
     parts = _split_group(xyz, config, xyz[:, 2] - 0.03)  # height over the soil
-    found = [(*_measure(xyz[i, :2], xyz[i, 2], config.centre_method, config.trim_points, config.trim_m), xyz[i])
-             for i in parts]
+    found = [_plant(xyz[i]) for i in parts]  # the configs differ only in the seeds, not in how a part is measured
     merged, _ = _merge_nested(found, config)
     return len(parts), sorted(((c, r) for c, r, _ in merged), key=lambda cr: float(cr[0][0]))
 
