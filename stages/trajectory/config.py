@@ -461,6 +461,14 @@ class StructureRefineConfig(StructureSampleConfig):
     points_per_sweep: int = Field(1000, ge=1, description="Points drawn from each 3-D sweep (at random, seeded).")
     neighbours: int = Field(12, ge=4, description="Neighbours of a point's plane, and searched for its pair.")
     max_pair_m: float = Field(0.05, gt=0, description="A point's pair is at most this far from it.")
+    pairing: Literal["tangential", "nearest"] = Field(
+        "tangential",
+        description="A point's pair: of the `pair_candidates` nearest points seen min_dt_s apart, the one nearest to "
+                    "the line along its normal (tangential), or the nearest in 3-D (nearest, biased toward the "
+                    "point's own side of the noise: 2018-05-04, heading 0.067 -> 0.057 deg RMS where tangential "
+                    "gives 0.036; structure.py).",
+    )
+    pair_candidates: int = Field(64, ge=1, description="Candidates of a tangential pair (nearest in 3-D within reach).")
     min_dt_s: float = Field(
         1.0, gt=0, description="A point's pair was seen at least this long before or after it (one sweep's points "
                                "share its error).")

@@ -20,9 +20,10 @@ The structure itself is the constraint, as the soil is for the height
 2. each point's local plane (PCA of its `neighbours` nearest structure points,
    any time) gives a normal n; points on a horizontal surface (|n_z| above
    `max_normal_z`: the top of a plant says nothing horizontally) are left out;
-3. each point i is paired with its nearest structure point j seen at least
-   `min_dt_s` from it (another part of the pass, another lane: points of one
-   sweep share its error) within `max_pair_m`; the residual is n . (x_i - x_j)
+3. each point i is paired with a structure point j seen at least `min_dt_s`
+   from it (another part of the pass, another lane: points of one sweep share
+   its error) within `max_pair_m`: of the nearest such, the one nearest to the
+   line through x_i along n (`pairing`, _pairs); the residual is n . (x_i - x_j)
    (coarse to fine: the first iteration pairs within `coarse_scale` times the
    reach with as many times the sigma, the last within max_pair_m);
 4. a correction of the base_link pose, dx(t), dy(t), dyaw(t) (world axes, about
@@ -82,16 +83,30 @@ def _normals(xyz: F64, tree: cKDTree, k: int) -> tuple[F64, NDArray[np.bool_]]:
     return vec[:, :, 0], surface
 
 
-def _pairs(xyz: F64, t: F64, tree: cKDTree, cfg: StructureRefineConfig, reach_m: float
+def _pairs(xyz: F64, t: F64, tree: cKDTree, normal: F64, cfg: StructureRefineConfig, reach_m: float
            ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """(i, j): each point's nearest point seen at least min_dt_s from it, within reach_m (the first such of its
-    `neighbours` nearest)."""
-    dist, idx = tree.query(xyz, k=cfg.neighbours, distance_upper_bound=reach_m)
+    """(i, j): each point's pair among the points seen at least min_dt_s from it within reach_m.
+
+    `pairing` "tangential" (the default): of the `pair_candidates` nearest such points, the one nearest to the line
+    through i along its normal n, whatever its distance along n. "nearest": the nearest in 3-D (of the `neighbours`
+    nearest). The nearest in 3-D is biased: among another pass's points scattered by the range noise (about 1 cm)
+    about its surface, the one nearest to x_i lies on x_i's side of that surface, so the residual n . (x_i - x_j)
+    is shrunk toward 0 and each round removes only part of the error (2018-05-04, four rounds from the finished
+    trajectory: heading 0.067 -> 0.057 deg RMS against the truth; tangential 0.036). Chosen across n only, x_j's
+    offset along n is independent of x_i's noise."""
+    k = cfg.pair_candidates if cfg.pairing == "tangential" else cfg.neighbours
+    dist, idx = tree.query(xyz, k=min(k, len(xyz)), distance_upper_bound=reach_m)
     found = np.isfinite(dist)
     idx = np.where(found, idx, 0)
     ok = found & (np.abs(t[idx] - t[:, None]) >= cfg.min_dt_s)
     has = ok.any(axis=1)
-    first = np.argmax(ok, axis=1)
+    if cfg.pairing == "tangential":
+        d = xyz[idx] - xyz[:, None, :]
+        along = np.einsum("nki,ni->nk", d, normal)
+        across = np.einsum("nki,nki->nk", d, d) - along**2
+        first = np.argmin(np.where(ok, across, np.inf), axis=1)
+    else:
+        first = np.argmax(ok, axis=1)
     i = np.flatnonzero(has)
     return i, idx[i, first[i]]
 
@@ -171,7 +186,7 @@ def refine_on_structure(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Ri
         w, v = _moved(x, j, a, v0, p0)
         tree = cKDTree(w)
         normal, surface = _normals(w, tree, cfg.neighbours)
-        pi, pj = _pairs(w, t, tree, cfg, cfg.max_pair_m * scale)
+        pi, pj = _pairs(w, t, tree, normal, cfg, cfg.max_pair_m * scale)
         use = surface[pi] & (np.abs(normal[pi, 2]) <= cfg.max_normal_z)
         pi, pj = pi[use], pj[use]
         if pi.size > cfg.max_pairs:

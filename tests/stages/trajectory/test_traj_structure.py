@@ -106,3 +106,29 @@ def test_without_structure_the_trajectory_is_left_as_it_is() -> None:
     refined = refine_on_structure(flat, _Poses(t, T), _rig(), StructureRefineConfig())
     assert not refined.report["applied"] and "min_pairs" in refined.report["reason"]
     np.testing.assert_array_equal(refined.T_world_base, T)
+
+
+@pytest.mark.parametrize("pairing", ["tangential", "nearest"])
+def test_a_pair_measures_the_offset_between_two_passes(pairing: str) -> None:
+    """Two passes see the same wall 5 mm apart along its normal, each with 1 cm of range noise, a point every 2 cm
+    (2018-05-04's structure sample: its 64 nearest within 49 mm on the median). The tangential pair measures the
+    5 mm; the nearest one in 3-D comes from the point's own side of the noise and measures much less (why
+    "tangential" is the default)."""
+    from scipy.spatial import cKDTree
+
+    from stages.trajectory.structure import _pairs
+
+    rng, n, offset = np.random.default_rng(3), 2_500, 0.005
+    yz = rng.uniform(0.0, 1.0, (2 * n, 2))
+    x = rng.normal(0.0, 0.01, 2 * n) + np.r_[np.zeros(n), np.full(n, offset)]
+    xyz, t = np.column_stack([x, yz]), np.r_[np.zeros(n), np.full(n, 5.0)]
+    normal = np.tile([1.0, 0.0, 0.0], (2 * n, 1))
+    cfg = StructureRefineConfig(pairing=pairing)
+    i, j = _pairs(xyz, t, cKDTree(xyz), normal, cfg, cfg.max_pair_m)
+    later = t[i] > t[j]
+    assert later.sum() > n / 3
+    measured = float(np.mean(xyz[i[later], 0] - xyz[j[later], 0]))
+    if pairing == "tangential":
+        assert abs(measured - offset) < 0.001, measured
+    else:
+        assert measured < 0.6 * offset, measured
