@@ -44,9 +44,10 @@ left as they were. The normal equations are sparse (pairs tie knots up to a
 survey apart, but each row touches four knots), the cost linear in the points.
 
 Measured (docs/design.md): in the test scene a 0.19 deg, 5 mm wander is cut to
-0.015 deg and 1.3 mm; on 2018-05-04 (one camera map, with and without) heading
-0.179 -> 0.152 deg RMS against the truth, L-PC median 13.1 -> 11.1 mm. What is
-left there is slower than the time over which a place is seen again.
+0.005 deg and 1.3 mm (0.015 deg with nearest pairs). On the demo dates, against
+nearest pairs on the same camera maps: heading error on the lanes 0.067-0.095 ->
+0.037-0.069 deg RMS, L-PC median 3.9-5.6 -> 3.0-4.5 mm. What is left is mostly
+faster than 4 s, which 1 s knots cannot follow.
 
 Memory: the subsample (points_per_sweep a sweep, 28 bytes each) and, per
 iteration, one KD-tree of the structure points.
@@ -95,16 +96,15 @@ def _pairs(xyz: F64, t: F64, tree: cKDTree, normal: F64, cfg: StructureRefineCon
     trajectory: heading 0.067 -> 0.057 deg RMS against the truth; tangential 0.036). Chosen across n only, x_j's
     offset along n is independent of x_i's noise."""
     k = cfg.pair_candidates if cfg.pairing == "tangential" else cfg.neighbours
-    dist, idx = tree.query(xyz, k=min(k, len(xyz)), distance_upper_bound=reach_m)
+    dist, idx = tree.query(xyz, k=min(k, len(xyz)), distance_upper_bound=reach_m, workers=-1)
+    dist, idx = dist.reshape(len(xyz), -1), idx.reshape(len(xyz), -1)
     found = np.isfinite(dist)
     idx = np.where(found, idx, 0)
     ok = found & (np.abs(t[idx] - t[:, None]) >= cfg.min_dt_s)
     has = ok.any(axis=1)
-    if cfg.pairing == "tangential":
-        d = xyz[idx] - xyz[:, None, :]
-        along = np.einsum("nki,ni->nk", d, normal)
-        across = np.einsum("nki,nki->nk", d, d) - along**2
-        first = np.argmin(np.where(ok, across, np.inf), axis=1)
+    if cfg.pairing == "tangential":  # squared distance from the normal line: |d|^2 - (n . d)^2
+        along = np.einsum("nki,ni->nk", xyz[idx], normal) - np.einsum("ni,ni->n", xyz, normal)[:, None]
+        first = np.argmin(np.where(ok, dist**2 - along**2, np.inf), axis=1)
     else:
         first = np.argmax(ok, axis=1)
     i = np.flatnonzero(has)

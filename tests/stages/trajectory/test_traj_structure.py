@@ -79,7 +79,7 @@ def test_a_slow_heading_wander_is_taken_out(sweeps) -> None:
     before = _errors(t[inside], guess.T_world_base[inside])
     after = _errors(t[inside], refined.T_world_base[inside])
     assert before[0] > 0.15 and before[1] > 5.0  # the wander is there to be found
-    assert after[0] < before[0] / 3, (before, after)
+    assert after[0] < 0.01, (before, after)  # tangential pairs: 0.005 deg; nearest pairs left 0.015 (0.189 before)
     assert after[1] < before[1] / 2, (before, after)
     it = refined.report["iterations"]
     assert it[-1]["residual_rms_mm"] < it[0]["residual_rms_mm"]
