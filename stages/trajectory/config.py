@@ -459,7 +459,7 @@ class StructureRefineConfig(StructureSampleConfig):
     )
     knot_s: float = Field(1.0, gt=0, description="Knot spacing of the piecewise-linear correction (s).")
     points_per_sweep: int = Field(1000, ge=1, description="Points drawn from each 3-D sweep (at random, seeded).")
-    neighbours: int = Field(12, ge=4, description="Neighbours of a point's plane, and searched for its pair.")
+    neighbours: int = Field(12, ge=4, description="Neighbours of a point's plane (and, with nearest pairing, searched for its pair).")
     max_pair_m: float = Field(0.05, gt=0, description="A point's pair is at most this far from it.")
     pairing: Literal["tangential", "nearest"] = Field(
         "tangential",
