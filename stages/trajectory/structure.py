@@ -84,9 +84,10 @@ def _normals(xyz: F64, tree: cKDTree, k: int) -> tuple[F64, NDArray[np.bool_]]:
     return vec[:, :, 0], surface
 
 
-def _pairs(xyz: F64, t: F64, tree: cKDTree, normal: F64, cfg: StructureRefineConfig, reach_m: float
-           ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """(i, j): each point's pair among the points seen at least min_dt_s from it within reach_m.
+def _pairs(xyz: F64, t: F64, tree: cKDTree, normal: F64, cfg: StructureRefineConfig, reach_m: float,
+           at: NDArray[np.int64] | None = None) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(i, j): the pair of each point i of `at` (all points when None) among the points seen at least min_dt_s from
+    it within reach_m.
 
     `pairing` "tangential" (the default): of the `pair_candidates` nearest such points, the one nearest to the line
     through i along its normal n, whatever its distance along n. "nearest": the nearest in 3-D (of the `neighbours`
@@ -95,20 +96,20 @@ def _pairs(xyz: F64, t: F64, tree: cKDTree, normal: F64, cfg: StructureRefineCon
     is shrunk toward 0 and each round removes only part of the error (2018-05-04, four rounds from the finished
     trajectory: heading 0.067 -> 0.057 deg RMS against the truth; tangential 0.036). Chosen across n only, x_j's
     offset along n is independent of x_i's noise."""
+    at = np.arange(len(xyz)) if at is None else at
     k = cfg.pair_candidates if cfg.pairing == "tangential" else cfg.neighbours
-    dist, idx = tree.query(xyz, k=min(k, len(xyz)), distance_upper_bound=reach_m, workers=-1)
-    dist, idx = dist.reshape(len(xyz), -1), idx.reshape(len(xyz), -1)
+    dist, idx = tree.query(xyz[at], k=min(k, len(xyz)), distance_upper_bound=reach_m, workers=-1)
+    dist, idx = dist.reshape(len(at), -1), idx.reshape(len(at), -1)
     found = np.isfinite(dist)
     idx = np.where(found, idx, 0)
-    ok = found & (np.abs(t[idx] - t[:, None]) >= cfg.min_dt_s)
-    has = ok.any(axis=1)
+    ok = found & (np.abs(t[idx] - t[at, None]) >= cfg.min_dt_s)
     if cfg.pairing == "tangential":  # squared distance from the normal line: |d|^2 - (n . d)^2
-        along = np.einsum("nki,ni->nk", xyz[idx], normal) - np.einsum("ni,ni->n", xyz, normal)[:, None]
+        along = np.einsum("nki,ni->nk", xyz[idx], normal[at]) - np.einsum("ni,ni->n", xyz[at], normal[at])[:, None]
         first = np.argmin(np.where(ok, dist**2 - along**2, np.inf), axis=1)
     else:
         first = np.argmax(ok, axis=1)
-    i = np.flatnonzero(has)
-    return i, idx[i, first[i]]
+    has = np.flatnonzero(ok.any(axis=1))
+    return at[has], idx[has, first[has]]
 
 
 def _jacobian(n: F64, v: F64) -> F64:
@@ -186,9 +187,8 @@ def refine_on_structure(sweeps: Iterable[Sweep], trajectory: TimedPoses, rig: Ri
         w, v = _moved(x, j, a, v0, p0)
         tree = cKDTree(w)
         normal, surface = _normals(w, tree, cfg.neighbours)
-        pi, pj = _pairs(w, t, tree, normal, cfg, cfg.max_pair_m * scale)
-        use = surface[pi] & (np.abs(normal[pi, 2]) <= cfg.max_normal_z)
-        pi, pj = pi[use], pj[use]
+        upright = np.flatnonzero(surface & (np.abs(normal[:, 2]) <= cfg.max_normal_z))  # only these are paired
+        pi, pj = _pairs(w, t, tree, normal, cfg, cfg.max_pair_m * scale, upright)
         if pi.size > cfg.max_pairs:
             pick = np.sort(rng.choice(pi.size, cfg.max_pairs, replace=False))
             pi, pj = pi[pick], pj[pick]
