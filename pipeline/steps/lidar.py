@@ -16,7 +16,8 @@ Decisions made here (tell the stage owners, not the stages):
   voxel before concatenation, so memory is bounded by the area covered, not by the survey length.
 - stages.gpc has no reader: gpc.ply (MAP_FORMAT.md) holds points and normals; the ground labels and the SMRF DEM
   that plant detection and L-PC need are kept beside it in ground.npz, with the surveyed path (path_xy) that
-  plant detection keeps its plants near.
+  plant detection keeps its plants near and, with gpc.view_sectors, each point's view azimuth sectors (sides: the
+  sides a plant was seen from, for the plants' lean correction).
 - publishing: a version holds the date's lidar map when it has been built (built_lidar looks the results up by the
   steps' own keys); publishing never builds it, so the camera-only refresh does not wait many minutes for it.
 """
@@ -287,11 +288,17 @@ def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     return work.result("trajectory", key)
 
 
-def _voxel(points: F64, voxel_m: float) -> F64:
+def _voxel(points: F64, voxel_m: float) -> tuple[F64, NDArray[np.uint16] | None]:
+    """Points (K, 3) on a voxel grid, or of (K, 6) points with their unit vectors to the sensor: the voxels and
+    the view sectors each was seen from (stages.gpc.voxel_down_sample_sides)."""
     import open3d as o3d
 
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    return np.asarray(pcd.voxel_down_sample(voxel_m).points)
+    from stages.gpc import view_sectors, voxel_down_sample_sides
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[:, :3]))
+    sides = view_sectors(points[:, 3:]) if points.shape[1] == 6 else None
+    down, down_sides = voxel_down_sample_sides(pcd, sides, voxel_m)
+    return np.asarray(down.points), down_sides
 
 
 def _path_xy(poses: Trajectory, step_m: float = 0.25) -> F64:
@@ -325,10 +332,15 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
     pre_voxel = config.gpc.voxel_size_m / 2
     placed, chunks, n_chunks = PushbroomReport(), [], 0
     poses = read_trajectory(trajectory)  # frozen Trajectory: TimedPoses declares settable attributes
-    for chunk in assemble_pushbroom(sweeps, poses, rig, config.trajectory, placed):  # type: ignore[arg-type]
-        chunks.append(_voxel(chunk, pre_voxel))
+    views, sides = config.gpc.view_sectors, []
+    for chunk in assemble_pushbroom(sweeps, poses, rig, config.trajectory, placed, views):  # type: ignore[arg-type]
+        points, chunk_sides = _voxel(chunk, pre_voxel)
+        chunks.append(points)
+        if chunk_sides is not None:
+            sides.append(chunk_sides)
         n_chunks += 1
-    gpc = build_gpc(np.concatenate(chunks) if chunks else np.zeros((0, 3)), config.gpc)
+    gpc = build_gpc(np.concatenate(chunks) if chunks else np.zeros((0, 3)), config.gpc,
+                    (np.concatenate(sides) if sides else np.zeros(0, np.uint16)) if views else None)
     frame = _frame(ingest)
     with work.writing("gpc", key, config.gpc) as out:
         write_ply(gpc, out / "gpc.ply")
@@ -336,8 +348,9 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
             write_laz(gpc, out / "gpc.laz", frame)
         renderer = write_picture(gpc, out / "gpc.png")
         g = gpc.ground
+        extra = {} if gpc.sides is None else {"sides": gpc.sides}
         np.savez_compressed(out / "ground.npz", is_ground=gpc.is_ground, origin_xy=g.origin_xy, cell_m=g.cell_m,
-                            dem=g.dem, slope=g.slope, path_xy=_path_xy(poses))
+                            dem=g.dem, slope=g.slope, path_xy=_path_xy(poses), **extra)
         write_report(out, {**gpc.report, "assembly": vars(placed), "n_chunks": n_chunks, "chunk_voxel_m": pre_voxel,
                            "n_after_chunk_voxel": int(sum(len(c) for c in chunks)), "laz": frame is not None,
                            "picture_renderer": renderer}, started)
@@ -345,7 +358,8 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
 
 
 def load_gpc(result: StageResult):  # -> stages.gpc.Gpc
-    """The G-PC of a gpc result: points and normals from gpc.ply, ground labels and DEM from ground.npz."""
+    """The G-PC of a gpc result: points and normals from gpc.ply; ground labels, DEM and (when it kept them) the
+    points' view sectors from ground.npz."""
     import open3d as o3d
 
     from stages.gpc import Gpc, GroundModel
@@ -353,7 +367,9 @@ def load_gpc(result: StageResult):  # -> stages.gpc.Gpc
     pcd = o3d.io.read_point_cloud(result.path / "gpc.ply")
     z = np.load(result.path / "ground.npz")
     ground = GroundModel(z["origin_xy"], float(z["cell_m"]), z["dem"], z["slope"])
-    return Gpc(np.asarray(pcd.points, float), np.asarray(pcd.normals, float), z["is_ground"].astype(bool), ground)
+    sides = np.asarray(z["sides"], np.uint16) if "sides" in z.files else None
+    return Gpc(np.asarray(pcd.points, float), np.asarray(pcd.normals, float), z["is_ground"].astype(bool), ground,
+               sides=sides)
 
 
 def plants_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, gpc: StageResult | None) -> StageResult | None:

@@ -90,3 +90,10 @@ class GpcConfig(BaseModel):
         "keeps its own sensors whatever this says. One lidar kind alone on the demo rig: [lidar_top] (the 3-D "
         "lidar) or [lidar_left, lidar_centre, lidar_right] (the 2-D scanners); also a way round a failed sensor.",
     )
+    view_sectors: bool = Field(
+        True,
+        description="Keep, for each G-PC point, the view azimuth sectors it was seen from (ground.npz 'sides', a "
+        "bit per 22.5 deg: build.view_sectors): the plants stage learns from them how far a plant's centre leans "
+        "towards the side it was seen from, and corrects the plants seen from one side only "
+        "(PlantsConfig.lean_correction).",
+    )

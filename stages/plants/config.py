@@ -202,6 +202,23 @@ class PlantsConfig(BaseModel):
         "half (demo dates' rows: up to 0.1 off; a row seen from one side only: far more).",
     )
     balanced_min_row_plants: int = Field(5, ge=1, description="'balanced': rows of fewer plants keep the circle.")
+    lean_correction: bool = Field(
+        True,
+        description="'upper', with a G-PC that kept its points' view sectors (GpcConfig.view_sectors): correct the lean of "
+        "each centre across the row towards the side it was seen from (detect.view_lean). A plant seen from both "
+        "sides gets the middle of its two one-sided centres; one seen from one side only (an outer row) is moved "
+        "back by the lean the two-sided plants of the same map show (2018-07-08: the outer rows leaned 0.8 and 1.4 cm "
+        "towards their lane).",
+    )
+    lean_min_two_sided: float = Field(
+        0.15,
+        gt=0,
+        le=0.5,
+        description="A plant is seen from both sides when at least this share of its upper points was seen from each.",
+    )
+    lean_min_plants: int = Field(
+        5, ge=1, description="Fewer plants seen from both sides than this: no lean is measured and none corrected."
+    )
     trim_points: int = Field(
         8,
         ge=0,

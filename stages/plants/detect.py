@@ -65,6 +65,17 @@ the path passes on both sides and the row is seen evenly, the circle
 elsewhere; the default before) 0.82 / 1.10 / 1.24 / 1.48 / 1.36. On the test
 field's idealised cones and domes the circle stays best (0.17 cm):
 `centre_method` keeps `balanced`, the circle, the centroid and the top.
+Lean correction (`lean_correction`, view_lean): the upper part still leans
+towards the lane it was seen from, because the far side's lower leaves hide
+behind the near ones. The demo field's outer rows, each beside one lane only,
+came out 0.4-1.0 cm (row 1) and 0.9-1.5 cm (row 4) towards their lane on every
+date, the inner rows 0-0.5 cm towards the side with more lanes in reach. The
+G-PC keeps the view sectors each voxel was seen from (stages.gpc.view_sectors),
+so a plant seen from both sides gives its centre as seen from each side alone:
+their middle is its centre and half their gap the lean, whose median over the
+map moves back the plants seen from one side. Median centre error against the
+global fit, 05-04 ... 07-08, the same G-PCs: before 0.74 / 0.65 / 0.79 / 0.87 /
+1.02 cm; see README for the figures with it.
 Ground at the plant (z_ground): the soil level at
 the centre plus the median offset of the soil in a ring round the plant
 (`soil_ring_gap_m`, `soil_ring_width_m`; not the DEM, which lies under the
@@ -84,6 +95,7 @@ from scipy.cluster.vq import kmeans2
 from scipy.spatial import cKDTree
 from sklearn.cluster import DBSCAN
 
+from stages.gpc.build import N_SECTORS
 from stages.plants.config import PlantsConfig
 from stages.plants.geometry import Cone, fit_cone, row_axes, row_order, trimmed_enclosing_circle
 
@@ -98,6 +110,8 @@ class GpcLike(Protocol):
     def is_ground(self) -> NDArray[np.bool_]: ...  # (N,)
 
     def ground_height_at(self, xy: NDArray[np.float64]) -> NDArray[np.float64]: ...  # (M, 2) -> (M,)
+
+    # and optionally `sides` (N,) uint16: the view sectors each point was seen from (stages.gpc.view_sectors)
 
 
 @dataclass(frozen=True)
@@ -230,6 +244,59 @@ def upper_centre(xyz: NDArray[np.float64], quantile: float) -> NDArray[np.float6
     A plant's upper part stands over its stem; its outer leaves spread and droop with random reach (centre_method
     'upper')."""
     return xyz[xyz[:, 2] >= np.quantile(xyz[:, 2], quantile), :2].mean(axis=0)
+
+
+def side_masks(n: NDArray[np.float64], n_sectors: int = N_SECTORS) -> tuple[int, int]:
+    """Bit masks of the view azimuth sectors (stages.gpc.view_sectors) lying wholly on the +n and on the -n side of
+    the line along the row: a sector the row's axis cuts holds views from both sides and counts for neither."""
+    width = 2.0 * np.pi / n_sectors
+    centre = (np.arange(n_sectors) + 0.5) * width
+    c = np.cos(centre) * n[0] + np.sin(centre) * n[1]  # cos of the sector centre's angle to n
+    edge = np.sin(width / 2)
+    bits = np.left_shift(1, np.arange(n_sectors))
+    return int(bits[c >= edge - 1e-9].sum()), int(bits[c <= -edge + 1e-9].sum())
+
+
+def view_lean(pts: list[NDArray[np.float64]], sides: list[NDArray[np.uint16]], centres: NDArray[np.float64],
+              config: PlantsConfig) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """Centres (P, 2) of the plants (points pts[i] (M_i, 3), their G-PC view sectors sides[i] (M_i,)) with the
+    lean across the row towards the side they were seen from taken out, and a report.
+
+    A plant's far side is partly hidden behind its near side, so the upper part seen from one lane leans towards
+    it (2018-07-08: the outer rows, each seen from one lane, 0.8 and 1.4 cm). Among the upper points (those
+    `upper_centre` averages), those seen from the +across side are the voxels with a view sector wholly on that
+    side, whatever else saw them: what a lane on that side alone would have seen. A plant with at least
+    `lean_min_two_sided` of its upper points seen from each side gets the middle of its two one-sided centres,
+    and half their gap is its lean; a plant seen from one side only is moved back by the median lean of the
+    two-sided ones. Only the across component changes: along the row the platform passes the plant and sees it
+    from both ends."""
+    report: dict[str, Any] = {"lean_cm": None, "n_two_sided": 0, "n_one_sided": 0}
+    if not len(centres):
+        return centres, report
+    _, n = row_axes(centres)
+    plus_bits, minus_bits = side_masks(n)
+    found, leans = [], []
+    for p, bits in zip(pts, sides):
+        up = p[:, 2] >= np.quantile(p[:, 2], config.upper_quantile)
+        q, b = p[up, :2], np.asarray(bits)[up]
+        plus, minus = (b & plus_bits) != 0, (b & minus_bits) != 0
+        two = min(plus.mean(), minus.mean()) >= config.lean_min_two_sided
+        c_plus = q[plus].mean(axis=0) if plus.any() else q.mean(axis=0)
+        c_minus = q[minus].mean(axis=0) if minus.any() else q.mean(axis=0)
+        found.append((bool(two), c_plus, c_minus, bool(plus.sum() >= minus.sum())))
+        if two:
+            leans.append(float((c_plus - c_minus) @ n) / 2.0)
+    report["n_two_sided"] = len(leans)
+    report["n_one_sided"] = len(found) - len(leans)
+    if len(leans) < config.lean_min_plants:
+        return centres, report
+    lean = float(np.median(leans))
+    report["lean_cm"] = 100.0 * lean
+    out = centres.copy()
+    for i, (two, c_plus, c_minus, from_plus) in enumerate(found):
+        target = (c_plus + c_minus) / 2.0 if two else (c_plus - lean * n if from_plus else c_minus + lean * n)
+        out[i] = centres[i] + float((target - centres[i]) @ n) * n
+    return out, report
 
 
 def seen_from_both_sides(centres: NDArray[np.float64], path_xy: NDArray[np.float64] | None, reach_m: float,
@@ -633,6 +700,14 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         n_centroid += int(both[i])
         kept.append((c, radius, height, zg, p, axis))
     kept, n_off_row = _in_rows(kept, config)
+    lean_report: dict[str, Any] = {"lean_cm": None, "n_two_sided": 0, "n_one_sided": 0}
+    gpc_sides = getattr(gpc, "sides", None)
+    if config.centre_method == "upper" and config.lean_correction and gpc_sides is not None and kept:
+        off = np.flatnonzero(~gpc.is_ground)
+        where = cKDTree(all_pts[off])  # each plant point is a G-PC point: its view sectors by exact lookup
+        sides = [np.asarray(gpc_sides)[off[where.query(k[4])[1]]] for k in kept]
+        moved, lean_report = view_lean([k[4] for k in kept], sides, np.array([k[0] for k in kept]), config)
+        kept = [(moved[i], *k[1:]) for i, k in enumerate(kept)]
     centres = np.array([k[0] for k in kept]).reshape(-1, 2)
     radii, axes = np.array([k[1] for k in kept]), np.array([k[5] for k in kept]).reshape(-1, 2)
     order, rows = row_order(centres, config.row_gap_m)
@@ -659,6 +734,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
                 "n_far_dropped": n_far,
                 "n_off_row_dropped": n_off_row,
                 "n_centroid_centres": n_centroid,
+                "lean": lean_report,
                 "n_plants": len(plants),
                 "n_rows": int(rows.max()) + 1 if len(rows) else 0,
                 "timings_s": {"detect": time.perf_counter() - t0},

@@ -60,8 +60,11 @@ def yaw_rate(trajectory: TimedPoses, window_s: float) -> F64:
 
 
 def place_scan(scan: Sweep, trajectory: TimedPoses, T_base_sensor: F64, config: TrajectoryConfig,
-               report: PushbroomReport | None = None) -> F64:
-    """Points (K, 3) of one scan in ENU, each by the pose at its own time; out-of-range and out-of-span points dropped."""
+               report: PushbroomReport | None = None, views: bool = False) -> F64:
+    """Points (K, 3) of one scan in ENU, each by the pose at its own time; out-of-range and out-of-span points dropped.
+
+    views: (K, 6) instead, each point followed by the unit vector from it to the sensor that measured it (the
+    side a plant was seen from: stages.plants.detect)."""
     p = config.pushbroom
     pts = np.asarray(scan.points_xyz, dtype=np.float64)
     dt = np.zeros(pts.shape[0]) if scan.point_dt is None else np.asarray(scan.point_dt, dtype=np.float64)
@@ -78,19 +81,23 @@ def place_scan(scan: Sweep, trajectory: TimedPoses, T_base_sensor: F64, config: 
         report.n_dropped_range += int((~ok_r).sum())
         report.n_dropped_time += int((ok_r & ~ok_t).sum())
     if not keep.any():
-        return np.zeros((0, 3))
+        return np.zeros((0, 6 if views else 3))
     u, inv = np.unique(t[keep], return_inverse=True)  # beams of one firing share a pose
     T_ws = se3.interpolate(trajectory.t, trajectory.T_world_base, u, tolerance_s=p.tolerance_s) @ T_base_sensor
     out = se3.transform(T_ws[inv], pts[keep])
     if report is not None:
         report.n_points += out.shape[0]
         report.points_per_sensor[scan.sensor] = report.points_per_sensor.get(scan.sensor, 0) + out.shape[0]
+    if views:
+        to_sensor = T_ws[inv, :3, 3] - out
+        out = np.hstack([out, to_sensor / np.maximum(np.linalg.norm(to_sensor, axis=1, keepdims=True), 1e-12)])
     return out
 
 
 def assemble_pushbroom(scans: Iterable[Sweep], trajectory: TimedPoses, rig: Rig, config: TrajectoryConfig,
-                       report: PushbroomReport | None = None) -> Iterator[F64]:
+                       report: PushbroomReport | None = None, views: bool = False) -> Iterator[F64]:
     """Chunks (K, 3) of the assembled cloud in ENU, about config.pushbroom.chunk_points each; never the whole cloud.
+    views: chunks (K, 6), each point followed by its unit vector to the sensor (place_scan).
 
     scans: time-ordered Sweeps (kind 'scan'; a 'cloud' with per-point times works the same), each
     placed with rig[sweep.sensor].T_base_sensor. trajectory: base_link in ENU, e.g. fuse_trajectory's.
@@ -118,7 +125,7 @@ def assemble_pushbroom(scans: Iterable[Sweep], trajectory: TimedPoses, rig: Rig,
                 report.n_dropped_still += 1
             continue
         last[scan.sensor] = at
-        pts = place_scan(scan, trajectory, rig[scan.sensor].T_base_sensor, config, report)
+        pts = place_scan(scan, trajectory, rig[scan.sensor].T_base_sensor, config, report, views)
         if pts.shape[0]:
             buf.append(pts)
             n += pts.shape[0]

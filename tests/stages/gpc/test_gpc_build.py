@@ -9,7 +9,16 @@ import pytest
 from scipy.spatial import cKDTree
 
 from pipeline.errors import InputError
-from stages.gpc import SEED_KEPT_FRACTION, Gpc, GpcConfig, build_gpc, split_ground, voxel_for_fraction
+from stages.gpc import (
+    SEED_KEPT_FRACTION,
+    Gpc,
+    GpcConfig,
+    build_gpc,
+    split_ground,
+    view_sectors,
+    voxel_down_sample_sides,
+    voxel_for_fraction,
+)
 
 
 def _labels(gpc: Gpc, survey: ff.Pass) -> tuple[np.ndarray, np.ndarray]:
@@ -76,6 +85,31 @@ def test_normals_are_unit_and_up(gpc: Gpc, survey: ff.Pass) -> None:
     angle = np.degrees(np.arccos(np.clip(np.sum(est * true, axis=1), -1, 1)))
     print(f"\nground normals: median error {np.median(angle):.2f} deg, 95th percentile {np.percentile(angle, 95):.2f} deg")
     assert np.median(angle) < 5.0
+
+
+def test_view_sectors_are_ored_over_a_voxel_and_follow_the_points_through_the_outlier_filter() -> None:
+    az = np.deg2rad([5.0, 100.0, 200.0, 359.0])
+    assert view_sectors(np.c_[np.cos(az), np.sin(az), np.ones(4)]).tolist() == [1, 1 << 4, 1 << 8, 1 << 15]
+    rng = np.random.default_rng(0)
+    a = rng.uniform(0.0, 0.01, (50, 3))  # one 2 cm voxel's worth seen from azimuth sector 2, one from sector 9
+    b = rng.uniform(0.0, 0.01, (50, 3)) + [0.5, 0.0, 0.0]  # another, seen from sector 2 alone
+    pts = np.vstack([a, b])
+    sides = np.r_[np.where(np.arange(50) % 2 == 0, 1 << 2, 1 << 9), np.full(50, 1 << 2)].astype(np.uint16)
+    down, down_sides = voxel_down_sample_sides(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)), sides, 0.02)
+    assert sorted(down_sides.tolist()) == sorted([(1 << 2) | (1 << 9), 1 << 2])
+    # a field's cloud: each G-PC point keeps the OR of the sectors of the raw points in its voxel, outliers dropped
+    grid = np.stack(np.meshgrid(np.arange(0, 2, 0.01), np.arange(0, 2, 0.01)), -1).reshape(-1, 2)
+    cloud = np.c_[grid, 0.002 * rng.standard_normal(len(grid))]
+    stray = np.array([[1.0, 1.0, 3.0]])  # an isolated outlier, removed
+    cloud = np.vstack([cloud, stray])
+    raw_sides = np.where(cloud[:, 0] < 1.0, 1 << 3, 1 << 12).astype(np.uint16)
+    gpc = build_gpc(cloud, GpcConfig(), raw_sides)
+    assert gpc.sides is not None and gpc.sides.shape == (len(gpc),) and gpc.report["n_outliers_removed"] >= 1
+    west, east = gpc.points[:, 0] < 0.98, gpc.points[:, 0] > 1.02
+    assert (gpc.sides[west] == 1 << 3).all() and (gpc.sides[east] == 1 << 12).all()
+    assert build_gpc(cloud, GpcConfig()).sides is None
+    with pytest.raises(InputError, match="view sector"):
+        build_gpc(cloud, GpcConfig(), raw_sides[:10])
 
 
 def test_bad_input_raises() -> None:

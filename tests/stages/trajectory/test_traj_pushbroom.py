@@ -78,6 +78,25 @@ def test_pushbroom_cloud_lies_on_the_scene() -> None:
     assert len(on_plants) > 1000  # the row itself is covered, not only the soil
 
 
+def test_each_point_can_carry_its_unit_vector_to_the_sensor() -> None:
+    """views=True: (K, 6) chunks; the point plus its range along the view vector is the scanner at its firing."""
+    scene = row_scene()
+    tk = np.arange(0.0, 2.5, 0.1)
+    traj = Trajectory(t=tk, T_world_base=pose_fn(tk))
+    sweeps = [s for s in scans(scene, 2.0, noise_m=0.0) if s.sensor == "lidar_left"][:5]
+    for sweep in sweeps:
+        sweep = Sweep(t=sweep.t, sensor=sweep.sensor, kind="scan", points_xyz=sweep.points_xyz, point_dt=None)
+        plain = np.concatenate(list(assemble_pushbroom([sweep], traj, rig(), TrajectoryConfig())))
+        out = np.concatenate(list(assemble_pushbroom([sweep], traj, rig(), TrajectoryConfig(), views=True)))
+        assert out.shape == (len(plain), 6)
+        np.testing.assert_allclose(out[:, :3], plain)
+        np.testing.assert_allclose(np.linalg.norm(out[:, 3:], axis=1), 1.0, atol=1e-9)
+        r = np.linalg.norm(sweep.points_xyz, axis=1)
+        r = r[(r >= TrajectoryConfig().pushbroom.min_range_m) & (r <= TrajectoryConfig().pushbroom.max_range_m)]
+        origin = (se3.interpolate(tk, pose_fn(tk), np.array([sweep.t]))[0] @ MOUNTS["lidar_left"])[:3, 3]
+        np.testing.assert_allclose(out[:, :3] + r[:, None] * out[:, 3:], np.tile(origin, (len(out), 1)), atol=1e-6)
+
+
 def test_pushbroom_drops_points_outside_the_trajectory_and_names_unknown_scanners() -> None:
     scene = row_scene()
     tk = np.arange(0.0, 1.0, 0.1)
