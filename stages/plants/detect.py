@@ -269,8 +269,13 @@ def view_lean(pts: list[NDArray[np.float64]], sides: list[NDArray[np.uint16]], c
     `lean_min_two_sided` of its upper points seen from each side gets the middle of its two one-sided centres,
     and half their gap is its lean; a plant seen from one side only is moved back by the median lean of the
     two-sided ones. Only the across component changes: along the row the platform passes the plant and sees it
-    from both ends."""
-    report: dict[str, Any] = {"lean_cm": None, "n_two_sided": 0, "n_one_sided": 0}
+    from both ends.
+
+    Occlusion leans a centre towards its viewer; a median lean of 0 or less means the sides show none, and
+    nothing is moved. The demo rig's 3-D lidar alone (lowest beam -15 deg, 1.45 m up) sees the plants only from
+    4 m or more, mostly along the row: its two sides measure -0.1 cm, and correcting by them made the centres
+    worse (2018-06-15 1.16 -> 1.25 cm)."""
+    report: dict[str, Any] = {"lean_cm": None, "applied": False, "n_two_sided": 0, "n_one_sided": 0}
     if not len(centres):
         return centres, report
     _, n = row_axes(centres)
@@ -292,6 +297,9 @@ def view_lean(pts: list[NDArray[np.float64]], sides: list[NDArray[np.uint16]], c
         return centres, report
     lean = float(np.median(leans))
     report["lean_cm"] = 100.0 * lean
+    if lean <= 0.0:  # no lean towards the viewer: the sides show no occlusion to correct (see below)
+        return centres, report
+    report["applied"] = True
     out = centres.copy()
     for i, (two, c_plus, c_minus, from_plus) in enumerate(found):
         target = (c_plus + c_minus) / 2.0 if two else (c_plus - lean * n if from_plus else c_minus + lean * n)
@@ -700,7 +708,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         n_centroid += int(both[i])
         kept.append((c, radius, height, zg, p, axis))
     kept, n_off_row = _in_rows(kept, config)
-    lean_report: dict[str, Any] = {"lean_cm": None, "n_two_sided": 0, "n_one_sided": 0}
+    lean_report: dict[str, Any] = {"lean_cm": None, "applied": False, "n_two_sided": 0, "n_one_sided": 0}
     gpc_sides = getattr(gpc, "sides", None)
     if config.centre_method == "upper" and config.lean_correction and gpc_sides is not None and kept:
         off = np.flatnonzero(~gpc.is_ground)

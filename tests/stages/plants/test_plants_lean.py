@@ -62,7 +62,7 @@ def test_the_outer_rows_lean_to_their_lane_and_the_two_sided_rows_measure_it(yaw
     before, after = _row_means(upper, truth, n), _row_means(moved, truth, n)
     print(f"\nyaw {yaw}: row lean before {np.round(before * 1000, 2)} mm, after {np.round(after * 1000, 2)} mm; {report}")
     assert before[0] > 0.005 and before[-1] < -0.005  # row 1 seen from +y (lane 2), row 4 from -y (lane 6)
-    assert report["n_two_sided"] == 18 and report["n_one_sided"] == 18 and report["lean_cm"] > 0.5
+    assert report["n_two_sided"] == 18 and report["n_one_sided"] == 18 and report["lean_cm"] > 0.5 and report["applied"]
     assert np.abs(after).max() < 0.002
 
 
@@ -73,6 +73,22 @@ def test_no_lean_no_correction() -> None:
     moved, report = view_lean(pts, sides, upper, PlantsConfig())
     assert abs(report["lean_cm"]) < 0.1
     assert np.abs(_row_means(moved, truth, n)).max() <= np.abs(_row_means(upper, truth, n)).max() + 1e-4
+
+
+def test_a_lean_away_from_the_viewer_is_not_corrected() -> None:
+    """The sides swapped (each sector mirrored across the row): the two-sided plants show a lean away from the
+    side that saw them, which occlusion does not make; the centres are left as they are."""
+    pts, sides, truth, n = dome_rows(grazing=0.3, yaw=0.0)
+    mirrored = []
+    for bits in sides:
+        out = np.zeros_like(bits)
+        for k in range(16):
+            out |= np.where(bits & (1 << k), 1 << (15 - k), 0).astype(np.uint16)
+        mirrored.append(out)
+    upper = np.array([upper_centre(p, 0.5) for p in pts])
+    moved, report = view_lean(pts, mirrored, upper, PlantsConfig())
+    assert report["lean_cm"] < 0 and not report["applied"]
+    np.testing.assert_array_equal(moved, upper)
 
 
 def test_too_few_two_sided_plants_leave_the_centres() -> None:
