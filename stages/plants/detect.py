@@ -239,11 +239,20 @@ def _measure(
     return c, r
 
 
+def upper_part(xyz: NDArray[np.float64], quantile: float) -> NDArray[np.bool_]:
+    """(M,) which of one plant's points (M, 3) are at or above the `quantile` of their heights."""
+    return xyz[:, 2] >= np.quantile(xyz[:, 2], quantile)
+
+
 def upper_centre(xyz: NDArray[np.float64], quantile: float) -> NDArray[np.float64]:
-    """Centre (2,) of one plant's points (M, 3): the mean xy of those at or above the `quantile` of their heights.
-    A plant's upper part stands over its stem; its outer leaves spread and droop with random reach (centre_method
-    'upper')."""
-    return xyz[xyz[:, 2] >= np.quantile(xyz[:, 2], quantile), :2].mean(axis=0)
+    """Centre (2,) of one plant's points (M, 3): the mean xy of its upper part (upper_part). A plant's upper part
+    stands over its stem; its outer leaves spread and droop with random reach (centre_method 'upper')."""
+    return xyz[upper_part(xyz, quantile), :2].mean(axis=0)
+
+
+def no_lean() -> dict[str, Any]:
+    """view_lean's report where nothing was measured."""
+    return {"lean_cm": None, "applied": False, "n_two_sided": 0, "n_one_sided": 0}
 
 
 def side_masks(n: NDArray[np.float64], n_sectors: int = N_SECTORS) -> tuple[int, int]:
@@ -275,14 +284,14 @@ def view_lean(pts: list[NDArray[np.float64]], sides: list[NDArray[np.uint16]], c
     nothing is moved. The demo rig's 3-D lidar alone (lowest beam -15 deg, 1.45 m up) sees the plants only from
     4 m or more, mostly along the row: its two sides measure -0.1 cm, and correcting by them made the centres
     worse (2018-06-15 1.16 -> 1.25 cm)."""
-    report: dict[str, Any] = {"lean_cm": None, "applied": False, "n_two_sided": 0, "n_one_sided": 0}
+    report = no_lean()
     if not len(centres):
         return centres, report
     _, n = row_axes(centres)
     plus_bits, minus_bits = side_masks(n)
     found, leans = [], []
     for p, bits in zip(pts, sides):
-        up = p[:, 2] >= np.quantile(p[:, 2], config.upper_quantile)
+        up = upper_part(p, config.upper_quantile)
         q, b = p[up, :2], np.asarray(bits)[up]
         plus, minus = (b & plus_bits) != 0, (b & minus_bits) != 0
         two = min(plus.mean(), minus.mean()) >= config.lean_min_two_sided
@@ -708,7 +717,7 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         n_centroid += int(both[i])
         kept.append((c, radius, height, zg, p, axis))
     kept, n_off_row = _in_rows(kept, config)
-    lean_report: dict[str, Any] = {"lean_cm": None, "applied": False, "n_two_sided": 0, "n_one_sided": 0}
+    lean_report = no_lean()
     gpc_sides = getattr(gpc, "sides", None)
     if config.centre_method == "upper" and config.lean_correction and gpc_sides is not None and kept:
         off = np.flatnonzero(~gpc.is_ground)
