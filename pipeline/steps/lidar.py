@@ -330,17 +330,15 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
                          f"have (it has {', '.join(sorted(rig.sensors))})")
     sweeps = (s for s in survey.iter_sweeps() if not wanted or s.sensor in wanted)
     pre_voxel = config.gpc.voxel_size_m / 2
-    placed, chunks, n_chunks = PushbroomReport(), [], 0
+    placed, chunks, sides = PushbroomReport(), [], []
     poses = read_trajectory(trajectory)  # frozen Trajectory: TimedPoses declares settable attributes
-    views, sides = config.gpc.view_sectors, []
+    views = config.gpc.view_sectors
     for chunk in assemble_pushbroom(sweeps, poses, rig, config.trajectory, placed, views):  # type: ignore[arg-type]
         points, chunk_sides = _voxel(chunk, pre_voxel)
         chunks.append(points)
-        if chunk_sides is not None:
-            sides.append(chunk_sides)
-        n_chunks += 1
+        sides.append(chunk_sides)
     gpc = build_gpc(np.concatenate(chunks) if chunks else np.zeros((0, 3)), config.gpc,
-                    (np.concatenate(sides) if sides else np.zeros(0, np.uint16)) if views else None)
+                    np.concatenate(sides) if views and sides else None)
     frame = _frame(ingest)
     with work.writing("gpc", key, config.gpc) as out:
         write_ply(gpc, out / "gpc.ply")
@@ -351,7 +349,7 @@ def gpc_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, traject
         extra = {} if gpc.sides is None else {"sides": gpc.sides}
         np.savez_compressed(out / "ground.npz", is_ground=gpc.is_ground, origin_xy=g.origin_xy, cell_m=g.cell_m,
                             dem=g.dem, slope=g.slope, path_xy=_path_xy(poses), **extra)
-        write_report(out, {**gpc.report, "assembly": vars(placed), "n_chunks": n_chunks, "chunk_voxel_m": pre_voxel,
+        write_report(out, {**gpc.report, "assembly": vars(placed), "n_chunks": len(chunks), "chunk_voxel_m": pre_voxel,
                            "n_after_chunk_voxel": int(sum(len(c) for c in chunks)), "laz": frame is not None,
                            "picture_renderer": renderer}, started)
     return work.result("gpc", key)
