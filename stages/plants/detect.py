@@ -306,7 +306,7 @@ def view_lean(pts: list[NDArray[np.float64]], sides: list[NDArray[np.uint16]], c
         return centres, report
     lean = float(np.median(leans))
     report["lean_cm"] = 100.0 * lean
-    if lean <= 0.0:  # no lean towards the viewer: the sides show no occlusion to correct (see below)
+    if lean <= 0.0:  # no lean towards the viewer: the sides show no occlusion to correct (see the docstring)
         return centres, report
     report["applied"] = True
     out = centres.copy()
