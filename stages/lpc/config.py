@@ -69,6 +69,20 @@ class LpcConfig(BaseModel):
         "[0.15, 0.06, 0.03, 0.015]; 9.7 / 41.3, 6.9 / 26.3, 5.3 / 20.2 with these).",
     )
     icp_iterations: int = Field(60, ge=1, description="ICP iterations per distance (ICPConvergenceCriteria).")
+    surface_radius_m: float = Field(
+        0.1,
+        ge=0,
+        description="The ICP and the verification register on the G-PC's surface, not its points: each G-PC point is "
+        "moved along its normal onto the mean of its nearest surface_neighbours within this radius "
+        "(register.smooth_surface; 0: the raw points). Each G-PC point carries about 4 mm of noise along its "
+        "normal, so the nearest point's plane jumps by millimetres from one point to the next, and on bare soil, "
+        "whose gentle relief is all that fixes the pose along the ground, those jumps made local minima 5-15 mm "
+        "from the truth that the ICP settled in, each start in its own (2018-05-04 S14 and S15). On the surface the "
+        "ICP ends at one answer from every start (docs/design.md, 'The L-PC on the G-PC's surface').",
+    )
+    surface_neighbours: int = Field(
+        64, ge=2, description="At most this many nearest G-PC points, within surface_radius_m, make a point's surface."
+    )
     structure_height_m: float = Field(
         0.05,
         ge=0,

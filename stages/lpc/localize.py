@@ -8,7 +8,9 @@ normals) then key points; here:
    voxel keypoints; with a guess (GNSS, odometry), the guess itself plus a
    RANSAC over matches gated around it (register.gated_ransac), against the
    G-PC cropped to the guessed footprint;
-2. each candidate is refined by coarse-to-fine point-to-plane ICP (or GICP);
+2. each candidate is refined by coarse-to-fine point-to-plane ICP (or GICP) on the G-PC's surface: each G-PC
+   point moved along its normal onto the mean of its neighbours (register.smooth_surface), since the raw
+   points' noise makes local minima on bare soil (LpcConfig.surface_radius_m);
 3. the best is verified: inlier fraction of all points and of the structure
    points (plants: the ground of the next row fits as well as this one's, the
    plants do not), inlier RMSE, and with a guess the gate itself.
@@ -36,7 +38,7 @@ from scipy.spatial import cKDTree
 
 from pipeline.errors import InputError
 from stages.lpc.config import LpcConfig
-from stages.lpc.register import Features, cloud, features, gated_ransac, global_ransac, refine_icp
+from stages.lpc.register import Features, cloud, features, gated_ransac, global_ransac, refine_icp, smooth_surface
 
 
 class GpcLike(Protocol):
@@ -59,29 +61,35 @@ class LpcMap:
     a KD-tree of its points, computed once for the whole map.
 
     A robot loads a map once and then localises many times. Without a prepared map, every query computes FPFH for
-    the map keypoints around its guess again (1.1 s of a 6.4 s one-sweep query on 2018-05-04), and builds a KD-tree
-    over the cropped G-PC again (0.4 s). The descriptors are the whole map's, so none is cut short at the edge of
+    the map keypoints around its guess again (1.1 s of a 6.4 s one-sweep query on 2018-05-04), builds a KD-tree
+    over the cropped G-PC again (0.4 s) and smooths the crop into its surface again (about 20 s for the 1.2 M
+    points of a 12 m L-PC's crop). The descriptors are the whole map's, so none is cut short at the edge of
     a query's crop. The keypoints lie on the whole map's voxel grid, not the crop's, so answers can differ from an
     unprepared query's by the ICP's noise. The ICP still runs on the cropped G-PC."""
 
     gpc: GpcLike
-    keypoints: o3d.geometry.PointCloud  # the G-PC voxel down-sampled to feature_voxel_m, with normals
+    surface: NDArray[np.float64]  # (N, 3) the G-PC's points on its surface (register.smooth_surface)
+    keypoints: o3d.geometry.PointCloud  # the surface voxel down-sampled to feature_voxel_m, with normals
     descriptors: NDArray[np.float64]  # (K, 33) FPFH of every keypoint
     keypoint_tree: cKDTree  # over the keypoints
-    tree: cKDTree  # over every G-PC point (the verification's nearest neighbours)
-    feature_config: tuple[float, float, float]  # (feature_voxel_m, fpfh_normal_radius_m, fpfh_radius_m) used
+    tree: cKDTree  # over every G-PC point as measured (the verification's nearest neighbours)
+    feature_config: tuple[float, ...]  # (feature_voxel_m, fpfh_normal_radius_m, fpfh_radius_m, surface_radius_m,
+    # surface_neighbours) used
 
 
-def _feature_config(config: LpcConfig) -> tuple[float, float, float]:
-    return (config.feature_voxel_m, config.fpfh_normal_radius_m, config.fpfh_radius_m)
+def _feature_config(config: LpcConfig) -> tuple[float, ...]:
+    return (config.feature_voxel_m, config.fpfh_normal_radius_m, config.fpfh_radius_m, config.surface_radius_m,
+            config.surface_neighbours)
 
 
 def prepare_map(gpc: GpcLike, config: LpcConfig) -> LpcMap:
-    """The G-PC with its keypoints, FPFH descriptors and KD-trees for localize_lpc (seconds on a full date, once)."""
+    """The G-PC with its surface, keypoints, FPFH descriptors and KD-trees for localize_lpc (about 40 s on a full
+    date of 1.7 M points, two cores: the surface takes 30 of them; once per map)."""
     if len(gpc) < 10:
         raise InputError(f"prepare_map: the G-PC has {len(gpc)} points (need 10)")
-    kp, desc = features(cloud(gpc.points, gpc.normals), config)
-    return LpcMap(gpc, kp, desc, cKDTree(np.asarray(kp.points)), cKDTree(gpc.points), _feature_config(config))
+    surface = smooth_surface(gpc.points, gpc.normals, config.surface_radius_m, config.surface_neighbours)
+    kp, desc = features(cloud(surface, gpc.normals), config)
+    return LpcMap(gpc, surface, kp, desc, cKDTree(np.asarray(kp.points)), cKDTree(gpc.points), _feature_config(config))
 
 
 def _map_features(prepared: LpcMap, near: NDArray[np.float64] | None, radius: float) -> Features:
@@ -187,7 +195,8 @@ def localize_lpc(
     if prepared is not None:
         if prepared.feature_config != _feature_config(config):
             raise InputError(f"localize_lpc: the map was prepared with (feature_voxel_m, fpfh_normal_radius_m, "
-                             f"fpfh_radius_m) = {prepared.feature_config}, the config asks for "
+                             f"fpfh_radius_m, surface_radius_m, surface_neighbours) = {prepared.feature_config}, "
+                             f"the config asks for "
                              f"{_feature_config(config)}: prepare it again with this config")
         gpc = prepared.gpc
     t0 = time.perf_counter()
@@ -212,7 +221,11 @@ def localize_lpc(
     identity = np.eye(4)
     if len(idx) < 10:
         return LpcResult(False, guess if guess is not None else identity, 0.0, math.inf, "no G-PC points around the guess")
-    target = cloud(gpc.points[idx], gpc.normals[idx])
+    # the surface of the crop (a prepared map's, or smoothed here: the crop reaches gate + margin past every L-PC
+    # point, so the surface near the answer sees the same neighbours as the whole map's)
+    surface = (prepared.surface[idx] if prepared is not None else
+               smooth_surface(gpc.points[idx], gpc.normals[idx], config.surface_radius_m, config.surface_neighbours))
+    target = cloud(surface, gpc.normals[idx])
     candidates: list[NDArray[np.float64]] = []
     n_keypoints = [0, 0]
     if tracked:
@@ -237,6 +250,9 @@ def localize_lpc(
     t1 = time.perf_counter()
     # the prepared tree holds the whole map: every point within verify_distance_m of an answer inside the gate lies
     # in the crop too, so the verification is the same
+    # the verification judges against the points as measured: the surface is the ICP's. Smoothing pulls a small
+    # plant's points towards the soil around it, and on it the right answers of 2018-05-15 S02 and S03 fitted 69 %
+    # of their structure points, under min_structure_fitness
     tree, normals = (prepared.tree, gpc.normals) if prepared is not None else (cKDTree(gpc.points[idx]), gpc.normals[idx])
     best: tuple[tuple[float, float], NDArray[np.float64], float, float, float, int, list[str]] | None = None
     for c in candidates:  # the first candidate that verifies wins; otherwise the best scoring one is reported

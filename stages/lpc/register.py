@@ -122,3 +122,26 @@ def refine_icp(
         if len(res.correspondence_set) >= 3:
             T = np.asarray(res.transformation, dtype=np.float64)
     return T
+
+
+def smooth_surface(
+    points: NDArray[np.float64], normals: NDArray[np.float64], radius: float, neighbours: int, chunk: int = 20_000,
+) -> NDArray[np.float64]:
+    """The points (N, 3) moved along their unit normals (N, 3) onto the mean of their nearest `neighbours` within
+    radius (the point itself included): a moving-least-squares projection of degree 0, the surface the ICP
+    registers on (LpcConfig.surface_radius_m). Only the offset along the normal is applied, so the points keep
+    their spacing on the surface. Chunked: memory is bounded by chunk times neighbours."""
+    pts = np.asarray(points, dtype=np.float64)
+    nrm = np.asarray(normals, dtype=np.float64)
+    out = pts.copy()
+    if radius <= 0 or neighbours < 2 or len(pts) < 2:
+        return out
+    tree = cKDTree(pts)
+    k = min(neighbours, len(pts))
+    for lo in range(0, len(pts), chunk):
+        p, n = pts[lo:lo + chunk], nrm[lo:lo + chunk]
+        d, j = tree.query(p, k=k, distance_upper_bound=radius, workers=-1)
+        found = np.isfinite(d)  # a missing neighbour comes back as index len(pts)
+        offset = np.einsum("ikj,ij->ik", pts[np.where(found, j, 0)] - p[:, None, :], n) * found
+        out[lo:lo + chunk] += n * (offset.sum(axis=1) / found.sum(axis=1))[:, None]
+    return out
