@@ -72,8 +72,9 @@ class LpcConfig(BaseModel):
     surface_radius_m: float = Field(
         0.1,
         ge=0,
-        description="The ICP and the verification register on the G-PC's surface, not its points: each G-PC point is "
-        "moved along its normal onto the mean of its nearest surface_neighbours within this radius "
+        description="The ICP registers on the G-PC's surface, not its points (the verification still judges against "
+        "the points as measured): each G-PC point is moved along its normal onto the mean of its nearest "
+        "surface_neighbours within this radius "
         "(register.smooth_surface; 0: the raw points). Each G-PC point carries about 4 mm of noise along its "
         "normal, so the nearest point's plane jumps by millimetres from one point to the next, and on bare soil, "
         "whose gentle relief is all that fixes the pose along the ground, those jumps made local minima 5-15 mm "

@@ -248,11 +248,11 @@ def localize_lpc(
             gated = gated_ransac(local_f, target_f, guess, config)
             candidates.extend([guess] if gated is None else [gated, guess])
     t1 = time.perf_counter()
-    # the prepared tree holds the whole map: every point within verify_distance_m of an answer inside the gate lies
-    # in the crop too, so the verification is the same
-    # the verification judges against the points as measured: the surface is the ICP's. Smoothing pulls a small
-    # plant's points towards the soil around it, and on it the right answers of 2018-05-15 S02 and S03 fitted 69 %
-    # of their structure points, under min_structure_fitness
+    # the verification judges against the points as measured, the surface is the ICP's: smoothing pulls a small
+    # plant's points towards the soil around it, and on the surface the right answers of 2018-05-15 S02 and S03
+    # fitted 69 % of their structure points, under min_structure_fitness. The prepared tree holds the whole map:
+    # every point within verify_distance_m of an answer inside the gate lies in the crop too, so the verification
+    # is the same
     tree, normals = (prepared.tree, gpc.normals) if prepared is not None else (cKDTree(gpc.points[idx]), gpc.normals[idx])
     best: tuple[tuple[float, float], NDArray[np.float64], float, float, float, int, list[str]] | None = None
     for c in candidates:  # the first candidate that verifies wins; otherwise the best scoring one is reported
