@@ -87,9 +87,10 @@ def prepare_map(gpc: GpcLike, config: LpcConfig) -> LpcMap:
     date of 1.7 M points, two cores: the surface takes 30 of them; once per map)."""
     if len(gpc) < 10:
         raise InputError(f"prepare_map: the G-PC has {len(gpc)} points (need 10)")
-    surface = smooth_surface(gpc.points, gpc.normals, config.surface_radius_m, config.surface_neighbours)
+    tree = cKDTree(gpc.points)  # the surface's neighbours and the verification's
+    surface = smooth_surface(gpc.points, gpc.normals, config.surface_radius_m, config.surface_neighbours, tree)
     kp, desc = features(cloud(surface, gpc.normals), config)
-    return LpcMap(gpc, surface, kp, desc, cKDTree(np.asarray(kp.points)), cKDTree(gpc.points), _feature_config(config))
+    return LpcMap(gpc, surface, kp, desc, cKDTree(np.asarray(kp.points)), tree, _feature_config(config))
 
 
 def _map_features(prepared: LpcMap, near: NDArray[np.float64] | None, radius: float) -> Features:
@@ -223,8 +224,11 @@ def localize_lpc(
         return LpcResult(False, guess if guess is not None else identity, 0.0, math.inf, "no G-PC points around the guess")
     # the surface of the crop (a prepared map's, or smoothed here: the crop reaches gate + margin past every L-PC
     # point, so the surface near the answer sees the same neighbours as the whole map's)
-    surface = (prepared.surface[idx] if prepared is not None else
-               smooth_surface(gpc.points[idx], gpc.normals[idx], config.surface_radius_m, config.surface_neighbours))
+    if prepared is not None:
+        tree, normals, surface = prepared.tree, gpc.normals, prepared.surface[idx]
+    else:  # one KD-tree over the crop: the surface's neighbours and the verification's
+        tree, normals = cKDTree(gpc.points[idx]), gpc.normals[idx]
+        surface = smooth_surface(gpc.points[idx], normals, config.surface_radius_m, config.surface_neighbours, tree)
     target = cloud(surface, gpc.normals[idx])
     candidates: list[NDArray[np.float64]] = []
     n_keypoints = [0, 0]
@@ -248,12 +252,11 @@ def localize_lpc(
             gated = gated_ransac(local_f, target_f, guess, config)
             candidates.extend([guess] if gated is None else [gated, guess])
     t1 = time.perf_counter()
-    # the verification judges against the points as measured, the surface is the ICP's: smoothing pulls a small
-    # plant's points towards the soil around it, and on the surface the right answers of 2018-05-15 S02 and S03
-    # fitted 69 % of their structure points, under min_structure_fitness. The prepared tree holds the whole map:
+    # the verification (the tree above) judges against the points as measured, the surface is the ICP's: smoothing
+    # pulls a small plant's points towards the soil around it, and on the surface the right answers of 2018-05-15 S02
+    # and S03 fitted 69 % of their structure points, under min_structure_fitness. The prepared tree holds the whole map:
     # every point within verify_distance_m of an answer inside the gate lies in the crop too, so the verification
     # is the same
-    tree, normals = (prepared.tree, gpc.normals) if prepared is not None else (cKDTree(gpc.points[idx]), gpc.normals[idx])
     best: tuple[tuple[float, float], NDArray[np.float64], float, float, float, int, list[str]] | None = None
     for c in candidates:  # the first candidate that verifies wins; otherwise the best scoring one is reported
         T = refine_icp(local, target, c, config)

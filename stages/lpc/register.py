@@ -125,18 +125,20 @@ def refine_icp(
 
 
 def smooth_surface(
-    points: NDArray[np.float64], normals: NDArray[np.float64], radius: float, neighbours: int, chunk: int = 20_000,
+    points: NDArray[np.float64], normals: NDArray[np.float64], radius: float, neighbours: int,
+    tree: cKDTree | None = None, chunk: int = 20_000,
 ) -> NDArray[np.float64]:
     """The points (N, 3) moved along their unit normals (N, 3) onto the mean of their nearest `neighbours` within
     radius (the point itself included): a moving-least-squares projection of degree 0, the surface the ICP
     registers on (LpcConfig.surface_radius_m). Only the offset along the normal is applied, so the points keep
-    their spacing on the surface. Chunked: memory is bounded by chunk times neighbours."""
+    their spacing on the surface. tree: a KD-tree over these points when the caller has one (it is built here
+    otherwise). Chunked: memory is bounded by chunk times neighbours."""
     pts = np.asarray(points, dtype=np.float64)
     nrm = np.asarray(normals, dtype=np.float64)
     out = pts.copy()
     if radius <= 0 or neighbours < 2 or len(pts) < 2:
         return out
-    tree = cKDTree(pts)
+    tree = cKDTree(pts) if tree is None else tree
     k = min(neighbours, len(pts))
     for lo in range(0, len(pts), chunk):
         p, n = pts[lo:lo + chunk], nrm[lo:lo + chunk]
