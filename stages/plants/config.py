@@ -219,6 +219,21 @@ class PlantsConfig(BaseModel):
     lean_min_plants: int = Field(
         5, ge=1, description="Fewer plants seen from both sides than this: no lean is measured and none corrected."
     )
+    axis_fallback: bool = Field(
+        True,
+        description="With lean_correction, where the view sectors show no lean (or the G-PC kept none): measure each "
+        "row's lean from the plants' shape instead (detect.axis_lean: each plant's axis of revolution does not "
+        "lean towards its viewer). The demo rig's 3-D lidar alone sees the plants only from 4 m or more and its "
+        "sides measure none: 2018-06-15 1.16 -> 0.79 cm, 2018-07-08 1.24 -> 0.78 cm.",
+    )
+    axis_quantile: float = Field(
+        0.4, ge=0, lt=1, description="axis_lean: the axis of revolution is fitted to the points at or above this "
+        "quantile of the plant's point heights (its upper part: the outer, lower leaves droop irregularly).",
+    )
+    axis_weight: float = Field(
+        0.5, ge=0, le=1, description="axis_lean: the centre is this blend of the axis and the upper centre with its "
+        "row's lean taken out (0: that upper centre alone).",
+    )
     trim_points: int = Field(
         8,
         ge=0,

@@ -76,6 +76,15 @@ their middle is its centre and half their gap the lean, whose median over the
 map moves back the plants seen from one side. Median centre error against the
 global fit, 05-04 ... 07-08, the same G-PCs: before 0.74 / 0.65 / 0.79 / 0.87 /
 1.02 cm; see README for the figures with it.
+Where the sides show no lean (`axis_fallback`, axis_lean): the demo rig's 3-D
+lidar alone sees the plants only from 4 m or more; its sides measure none, yet
+each row leans 0.3-1.4 cm towards its lanes. A surface of revolution fitted to
+a plant's upper part has the same axis from whichever side it was seen: the
+median over a row of the upper centre's offset from that axis is the row's
+lean, and the centre is the mean of the axis and the upper centre less its
+row's lean. 3-D lidar alone, 05-04 ... 07-08: 0.80 / 0.83 / 0.91 / 1.16 / 1.24
+-> 0.80 / 0.83 / 0.91 / 0.79 / 0.78 cm (the first three dates' sides do show a
+lean); the test field (no view sectors) 0.95 -> 0.37 cm.
 Ground at the plant (z_ground): the soil level at
 the centre plus the median offset of the soil in a ring round the plant
 (`soil_ring_gap_m`, `soil_ring_width_m`; not the DEM, which lies under the
@@ -92,6 +101,7 @@ import numpy as np
 import scipy.ndimage as ndi
 from numpy.typing import NDArray
 from scipy.cluster.vq import kmeans2
+from scipy.optimize import least_squares
 from scipy.spatial import cKDTree
 from sklearn.cluster import DBSCAN
 
@@ -314,6 +324,55 @@ def view_lean(pts: list[NDArray[np.float64]], sides: list[NDArray[np.uint16]], c
         target = (c_plus + c_minus) / 2.0 if two else (c_plus - lean * n if from_plus else c_minus + lean * n)
         out[i] = centres[i] + float((target - centres[i]) @ n) * n
     return out, report
+
+
+def revolution_axis(xyz: NDArray[np.float64], start: NDArray[np.float64], quantile: float) -> NDArray[np.float64]:
+    """Axis (2,) of one plant's points (M, 3): the vertical line about which its points at or above the `quantile`
+    of their heights best fit a surface of revolution z = a + b r + c r^2 (r: the distance from the axis), started
+    at `start` (2,). A surface of revolution fits the same axis from whichever side it was seen, so the axis does
+    not lean towards the viewer; the profile is solved linearly for each trial axis (variable projection), and
+    the soft-L1 loss (1 cm) keeps stray leaves from pulling it."""
+    q = xyz[upper_part(xyz, quantile)] if len(xyz) > 3 else xyz
+    if len(q) < 4:
+        return np.asarray(start, dtype=np.float64)
+
+    def residual(c: NDArray[np.float64]) -> NDArray[np.float64]:
+        r = np.hypot(q[:, 0] - c[0], q[:, 1] - c[1])
+        a = np.c_[r * r, r, np.ones_like(r)]
+        coef, *_ = np.linalg.lstsq(a, q[:, 2], rcond=None)
+        return q[:, 2] - a @ coef
+
+    fit = least_squares(residual, np.asarray(start, dtype=np.float64), loss="soft_l1", f_scale=0.01, x_scale=0.01)
+    return np.asarray(fit.x, dtype=np.float64) if fit.success else np.asarray(start, dtype=np.float64)
+
+
+def axis_lean(pts: list[NDArray[np.float64]], centres: NDArray[np.float64], config: PlantsConfig
+              ) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """Centres (P, 2) of the plants (points pts[i] (M_i, 3), upper centres `centres` (P, 2)) with the lean towards
+    their viewer measured from their shape, for a map whose view sectors show none (view_lean), and a report.
+
+    The demo rig's 3-D lidar alone sees the plants only from 4 m or more: its view sectors measure no lean, yet
+    each row's upper centres lean 0.3-1.4 cm towards the lanes it was seen from (2018-06-15, 07-08). Each plant's
+    revolution_axis does not lean; the median over a row of the upper centre's offset from it across the row is
+    that row's lean, taken out of its upper centres, and the centre is then the `axis_weight` blend of the axis
+    and that upper centre: two estimates of the stem whose errors (the upper part's random leaves, the profile
+    fit) are partly independent. On a young plant of a few hundred points the axis is poorly fixed (2018-05-04
+    fused: 0.48 -> 0.93 cm had it been used), so this runs only where the sides show no lean."""
+    report: dict[str, Any] = {"row_lean_cm": []}
+    if len(centres) < config.lean_min_plants:
+        return centres, report
+    _, n = row_axes(centres)
+    axes = np.array([revolution_axis(p, c, config.axis_quantile) for p, c in zip(pts, centres)])
+    offset = (centres - axes) @ n
+    _, rows = row_order(centres, config.row_gap_m)
+    out = centres.copy()
+    for r in np.unique(rows):
+        sel = rows == r
+        lean = float(np.median(offset[sel])) if sel.sum() >= config.min_row_plants else 0.0
+        report["row_lean_cm"].append(round(100.0 * lean, 3))
+        out[sel] = centres[sel] - lean * n
+    w = config.axis_weight
+    return (1.0 - w) * out + w * axes, report
 
 
 def seen_from_both_sides(centres: NDArray[np.float64], path_xy: NDArray[np.float64] | None, reach_m: float,
@@ -724,6 +783,10 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
         where = cKDTree(all_pts[off])  # each plant point is a G-PC point: its view sectors by exact lookup
         sides = [np.asarray(gpc_sides)[off[where.query(k[4])[1]]] for k in kept]
         moved, lean_report = view_lean([k[4] for k in kept], sides, np.array([k[0] for k in kept]), config)
+        kept = [(moved[i], *k[1:]) for i, k in enumerate(kept)]
+    if config.centre_method == "upper" and config.lean_correction and config.axis_fallback and kept \
+            and not lean_report["applied"]:  # the sides show no lean, or were not kept: measure it from the shape
+        moved, lean_report["axis"] = axis_lean([k[4] for k in kept], np.array([k[0] for k in kept]), config)
         kept = [(moved[i], *k[1:]) for i, k in enumerate(kept)]
     centres = np.array([k[0] for k in kept]).reshape(-1, 2)
     radii, axes = np.array([k[1] for k in kept]), np.array([k[5] for k in kept]).reshape(-1, 2)

@@ -125,12 +125,15 @@ def test_plants_far_from_the_surveyed_path_are_dropped(gpc: Gpc, field: ff.Field
     ys = np.array([[p.x, p.y] for p in everything]) @ np.array([-np.sin(np.radians(ff.YAW_DEG)), np.cos(np.radians(ff.YAW_DEG))])
     along = np.array([np.cos(np.radians(ff.YAW_DEG)), np.sin(np.radians(ff.YAW_DEG))])
     first = np.array([[p.x, p.y] for p, y in zip(everything, ys) if abs(y - ys.min()) < 0.3])
-    first_y = float(first.mean(0) @ np.array([-along[1], along[0]]))
-    path = first.mean(0) + np.linspace(-20, 20, 400)[:, None] * along[None, :]  # a line through the first row
+    across = np.array([-along[1], along[0]])
+    # a line 25 cm outside the first row: the rows lie 0.25, 1.25, 2.25 and 3.25 m from it, none on a border
+    line_y = float(first.mean(0) @ across) - 0.25
+    path = first.mean(0) - 0.25 * across + np.linspace(-20, 20, 400)[:, None] * along[None, :]
     report: dict[str, Any] = {}
     near = detect_plants(gpc, PlantsConfig(max_path_distance_m=0.5), report, path_xy=path)
     assert len(near) == len(first) and report["n_far_dropped"] == len(everything) - len(first) > 0, report
-    within = sum(abs(y - first_y) <= 3.0 for y in ys)  # the default 3 m, across the rows from the line
+    within = sum(abs(y - line_y) <= 3.0 for y in ys)  # the default 3 m, across the rows from the line
+    assert within == 3 * ff.PLANTS_PER_ROW
     assert len(detect_plants(gpc, PlantsConfig(), {}, path_xy=path)) == within
 
 

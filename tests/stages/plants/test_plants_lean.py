@@ -8,14 +8,15 @@ import pytest
 
 from stages.gpc import view_sectors
 from stages.plants import PlantsConfig
-from stages.plants.detect import side_masks, upper_centre, view_lean
+from stages.plants.detect import axis_lean, revolution_axis, side_masks, upper_centre, view_lean
 
 ROWS, LANES = (1.0, 3.0, 5.0, 7.0), (2.0, 4.0, 6.0)  # the demo field's: the outer rows have one lane beside them
 
 
-def dome_rows(grazing: float, yaw: float, seed: int = 3) -> tuple[list, list, np.ndarray, np.ndarray]:
+def dome_rows(grazing: float, yaw: float, seed: int = 3, reach: tuple[float, float] = (0.0, 3.5)
+              ) -> tuple[list, list, np.ndarray, np.ndarray]:
     """Dome plants (R 15-22 cm, 20-28 cm tall) every 0.5 m along four rows, seen by a sensor 1.45 m up every 0.25 m
-    along three lanes within 3.5 m. A surface point is seen from a sensor position when the cosine between its
+    along three lanes at a distance within `reach` (m). A surface point is seen from a sensor position when the cosine between its
     normal and the view exceeds `grazing` (0: every front-facing point; more: the returns at grazing incidence
     are lost, as behind a plant's own leaves). The field turned by `yaw`. Points (M, 3), sector bits, truth, n."""
     rng = np.random.default_rng(seed)
@@ -38,7 +39,7 @@ def dome_rows(grazing: float, yaw: float, seed: int = 3) -> tuple[list, list, np
             to_sensor = sensors[None] - p[:, None]
             dist = np.linalg.norm(to_sensor, axis=2)
             unit = to_sensor / dist[..., None]
-            seen = (np.einsum("mkj,mj->mk", unit, normal) > grazing) & (dist < 3.5)
+            seen = (np.einsum("mkj,mj->mk", unit, normal) > grazing) & (dist >= reach[0]) & (dist < reach[1])
             keep = seen.any(axis=1)
             bits = np.zeros(int(keep.sum()), np.uint16)
             for k in range(len(sensors)):
@@ -107,3 +108,34 @@ def test_side_masks_leave_out_the_sectors_the_row_axis_cuts() -> None:
     plus, minus = side_masks(np.array([-np.sin(a), np.cos(a)]))  # rows at 10 deg: sectors 0 and 8 are cut
     assert plus & 1 == 0 and minus & (1 << 8) == 0 and bin(plus).count("1") == 7 and bin(minus).count("1") == 7
     assert plus & minus == 0
+
+
+def test_seen_only_from_afar_each_row_leans_and_the_shape_measures_it() -> None:
+    """The demo rig's 3-D lidar alone: the plants seen only from 4 m or more, each row from the lanes on one side
+    (rows 1 and 2 from +y, rows 3 and 4 from -y: the pattern 2018-06-15 and 07-08 showed, 0.3-1.4 cm). Each
+    plant's axis of revolution does not lean, and axis_lean takes each row's lean out. (On the demo season those
+    rows' view sectors measured no lean, and view_lean left them; here the domes' sides still show one.)"""
+    pts, _, truth, n = dome_rows(grazing=0.3, yaw=0.15, reach=(4.0, 7.0))
+    upper = np.array([upper_centre(p, 0.5) for p in pts])
+    before = _row_means(upper, truth, n)
+    moved, report = axis_lean(pts, upper, PlantsConfig())
+    after = _row_means(moved, truth, n)
+    print(f"\nrow lean before {np.round(before * 1000, 2)} mm, after {np.round(after * 1000, 2)} mm; {report}")
+    assert before[0] > 0.005 and before[1] > 0.005 and before[2] < -0.005 and before[3] < -0.005
+    assert np.abs(after).max() < 0.001
+    assert len(report["row_lean_cm"]) == 4 and report["row_lean_cm"][0] > 0.5 and report["row_lean_cm"][3] < -0.5
+    err_before = np.median(np.linalg.norm(upper - truth, axis=1))
+    err_after = np.median(np.linalg.norm(moved - truth, axis=1))
+    assert err_after < err_before / 4
+
+
+def test_the_axis_of_revolution_does_not_lean_towards_the_viewer() -> None:
+    """One dome seen from one side only (its near half): the upper centre leans towards the viewer, the axis stays
+    on the truth; and from any start within a few cm the fit ends at the same axis."""
+    pts, _, truth, n = dome_rows(grazing=0.3, yaw=0.0, reach=(3.0, 6.0))
+    p, t = pts[0], truth[0]  # row 1, seen from +y only
+    upper = upper_centre(p, 0.5)
+    assert (upper - t) @ n > 0.005
+    for start in (upper, upper + [0.03, 0.0], upper - [0.0, 0.03]):
+        axis = revolution_axis(p, start, PlantsConfig().axis_quantile)
+        assert np.linalg.norm(axis - t) < 0.002
