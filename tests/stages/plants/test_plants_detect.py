@@ -65,6 +65,27 @@ def test_circle_centre_is_unbiased_where_the_centroid_leans_to_the_sensor(gpc: G
     assert abs(lean["upper"]) < abs(lean["centroid"]) / 2  # the upper part is seen from above, less from the side
 
 
+def test_without_view_sectors_the_rows_lean_is_measured_from_the_shape(gpc: Gpc, field: ff.Field) -> None:
+    """The test field's G-PC keeps no view sectors, so view_lean measures nothing; each row, sampled from one
+    side, leans towards its sensor, and the plants' axes of revolution (axis_lean) take most of it out (measured:
+    median 0.95 -> 0.37 cm, mean lean -0.85 -> +0.47 cm: on the cones and ellipsoids the quadratic profile
+    overshoots)."""
+    across = np.array([-np.sin(np.radians(ff.YAW_DEG)), np.cos(np.radians(ff.YAW_DEG))])
+    out = {}
+    for fallback in (False, True):
+        plants, report = _detect_report(gpc, axis_fallback=fallback)
+        pairs = match_plants(plants, field.truth, MATCH_RADIUS_M)
+        off = np.array([[plants[i].x - field.truth[j].x, plants[i].y - field.truth[j].y] for i, j, _ in pairs])
+        out[fallback] = (float(np.median(np.linalg.norm(off, axis=1))) * 100, float(np.mean(off @ across)) * 100,
+                         report["lean"])
+    print(f"\nwithout: median {out[False][0]:.2f} cm, lean {out[False][1]:+.2f} cm; with: median {out[True][0]:.2f} "
+          f"cm, lean {out[True][1]:+.2f} cm; {out[True][2]}")
+    assert not out[False][2]["applied"] and "axis" not in out[False][2]
+    assert len(out[True][2]["axis"]["row_lean_cm"]) == ff.N_ROWS
+    assert out[False][1] < -0.5 and abs(out[True][1]) < 0.6 * abs(out[False][1])  # towards the sensors, then less
+    assert out[True][0] < 0.6 * out[False][0]
+
+
 def test_power_split_beats_the_seeds_kmeans_on_touching_plants(gpc: Gpc, field: ff.Field) -> None:
     out = {}
     for method in ("power", "kmeans"):
