@@ -332,8 +332,8 @@ def revolution_axis(xyz: NDArray[np.float64], start: NDArray[np.float64], quanti
     at `start` (2,). A surface of revolution fits the same axis from whichever side it was seen, so the axis does
     not lean towards the viewer; the profile is solved linearly for each trial axis (variable projection), and
     the soft-L1 loss (1 cm) keeps stray leaves from pulling it."""
-    q = xyz[upper_part(xyz, quantile)] if len(xyz) > 3 else xyz
-    if len(q) < 4:
+    q = xyz[upper_part(xyz, quantile)] if len(xyz) else xyz
+    if len(q) < 4:  # three unknowns of the profile and two of the axis: too few points to fix them
         return np.asarray(start, dtype=np.float64)
 
     def residual(c: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -778,15 +778,15 @@ def detect_plants(gpc: GpcLike, config: PlantsConfig, report: dict[str, Any] | N
     kept, n_off_row = _in_rows(kept, config)
     lean_report = no_lean()
     gpc_sides = getattr(gpc, "sides", None)
-    if config.centre_method == "upper" and config.lean_correction and gpc_sides is not None and kept:
-        off = np.flatnonzero(~gpc.is_ground)
-        where = cKDTree(all_pts[off])  # each plant point is a G-PC point: its view sectors by exact lookup
-        sides = [np.asarray(gpc_sides)[off[where.query(k[4])[1]]] for k in kept]
-        moved, lean_report = view_lean([k[4] for k in kept], sides, np.array([k[0] for k in kept]), config)
-        kept = [(moved[i], *k[1:]) for i, k in enumerate(kept)]
-    if config.centre_method == "upper" and config.lean_correction and config.axis_fallback and kept \
-            and not lean_report["applied"]:  # the sides show no lean, or were not kept: measure it from the shape
-        moved, lean_report["axis"] = axis_lean([k[4] for k in kept], np.array([k[0] for k in kept]), config)
+    if config.centre_method == "upper" and config.lean_correction and kept:
+        plant_pts, moved = [k[4] for k in kept], np.array([k[0] for k in kept])
+        if gpc_sides is not None:
+            off = np.flatnonzero(~gpc.is_ground)
+            where = cKDTree(all_pts[off])  # each plant point is a G-PC point: its view sectors by exact lookup
+            sides = [np.asarray(gpc_sides)[off[where.query(p)[1]]] for p in plant_pts]
+            moved, lean_report = view_lean(plant_pts, sides, moved, config)
+        if config.axis_fallback and not lean_report["applied"]:  # no lean in the sides, or none kept: the shape's
+            moved, lean_report["axis"] = axis_lean(plant_pts, moved, config)
         kept = [(moved[i], *k[1:]) for i, k in enumerate(kept)]
     centres = np.array([k[0] for k in kept]).reshape(-1, 2)
     radii, axes = np.array([k[1] for k in kept]), np.array([k[5] for k in kept]).reshape(-1, 2)
