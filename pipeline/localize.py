@@ -166,29 +166,34 @@ class VersionGpc:
 
 def version_gpc(version: MapVersion) -> VersionGpc | str:
     """The version's G-PC, or why it cannot be used (a string)."""
+    if "gpc.ply" not in version.files:
+        return f"map version {version.name} has no gpc.ply (no lidar map was built for its newest date)"
+    if version.is_local:
+        return read_version_gpc(Path(version.local_path("gpc.ply")), f"map version {version.name}")
+    with tempfile.TemporaryDirectory(prefix="farmmap-gpc-") as tmp:  # open3d reads paths only
+        (Path(tmp) / "gpc.ply").write_bytes(version.read_bytes("gpc.ply"))
+        return read_version_gpc(Path(tmp) / "gpc.ply", f"map version {version.name}")
+
+
+def read_version_gpc(path: Path, name: str) -> VersionGpc | str:
+    """A gpc.ply written by stages.gpc.io (a version's, or one being staged), or why it cannot be used (a string
+    that starts with name)."""
     import open3d as o3d
     from scipy.spatial import cKDTree
 
     from stages.gpc.io import GROUND_RGB, OTHER_RGB
 
-    if "gpc.ply" not in version.files:
-        return f"map version {version.name} has no gpc.ply (no lidar map was built for its newest date)"
     with _open3d_errors_only():
-        if version.is_local:
-            pcd = o3d.io.read_point_cloud(version.local_path("gpc.ply"))
-        else:  # open3d reads paths only
-            with tempfile.TemporaryDirectory(prefix="farmmap-gpc-") as tmp:
-                (Path(tmp) / "gpc.ply").write_bytes(version.read_bytes("gpc.ply"))
-                pcd = o3d.io.read_point_cloud(Path(tmp) / "gpc.ply")
+        pcd = o3d.io.read_point_cloud(str(path))
     points = np.asarray(pcd.points, dtype=np.float64)
     if len(points) < 10:
-        return f"map version {version.name}: gpc.ply has {len(points)} points"
+        return f"{name}: gpc.ply has {len(points)} points"
     if not pcd.has_normals() or not pcd.has_colors():
-        return f"map version {version.name}: gpc.ply has no normals or no class colours (not written by stages.gpc.io)"
+        return f"{name}: gpc.ply has no normals or no class colours (not written by stages.gpc.io)"
     colours = np.asarray(pcd.colors, dtype=np.float64)
     ground = np.linalg.norm(colours - GROUND_RGB, axis=1) < np.linalg.norm(colours - OTHER_RGB, axis=1)
     if not ground.any():
-        return f"map version {version.name}: gpc.ply has no ground points"
+        return f"{name}: gpc.ply has no ground points"
     return VersionGpc(points, np.asarray(pcd.normals, dtype=np.float64), points[ground], cKDTree(points[ground, :2]))
 
 

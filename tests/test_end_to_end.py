@@ -48,6 +48,10 @@ def test_map_demo_date_from_nothing(demo_season: DemoSeason):
     # --lidar builds the lidar map before publishing, so the version holds it (the refreshed dates' do not)
     assert {"gpc.ply", "gpc.laz", "plants.csv", "plants.geojson"} <= set(first.files)
     assert "lidar" in first.read_json("metrics.json")["dates"][FIRST]
+    # the date's L-PC queries judged in the version's G-PC too (merge.lpc): the same queries as its lidar_eval's
+    lpc = first.read_json("metrics.json")["merge"]["lpc"][FIRST]
+    assert lpc["gpc_date"] == FIRST and lpc["n_queries"] == reports["lidar_eval"]["lpc"]["n_queries"] >= 1
+    assert [q["file"] for q in lpc["queries"]] == [q["file"] for q in reports["lidar_eval"]["lpc"]["queries"]]
     assert figure_count(first.read_text("report.html")) >= 2  # the grid with routes, the localisation errors
     for node in ("node-west", "node-east"):  # the demo field's edge nodes, each with its extract
         assert f"tiles/{node}/edge_node.json" in first.files
@@ -99,6 +103,7 @@ def test_refresh_adds_each_ready_date_and_merges_the_season(demo_season: DemoSea
     # the refreshed dates have no lidar map: the first date's G-PC is carried forward, so clouds still localise
     first = load_map(demo_season.store, "demo", "v0001")
     assert all(latest.files[f]["sha256"] == first.files[f]["sha256"] for f in ("gpc.ply", "gpc.laz"))
+    assert merge["lpc"] == first.read_json("metrics.json")["merge"]["lpc"]  # and so its L-PC figures
     assert all(f"dates/{d}/grid/occupancy_30cm.json" in latest.files for d in latest.dates)
     dates_in_keyframes = {line.split(",")[2] for line in latest.read_text("keyframes.csv").splitlines()[1:]}
     assert dates_in_keyframes == set(latest.dates)

@@ -171,6 +171,24 @@ def camera_to_lidar(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, 
     return S
 
 
+def lidar_positions(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult, sfm: StageResult, t: F64) -> F64 | None:
+    """The date's fused lidar trajectory's base_link positions (K, 3) at times t (K,), in the lidar map's frame, NaN
+    outside the trajectory's times; None when no lidar trajectory for this config is in the work area (the lidar
+    map is placed in the season by it: stages.season.merge._lidar_corrections)."""
+    from stages.trajectory import se3
+
+    trajectory = ref.work().result("trajectory", trajectory_key(config, ingest, sfm))
+    if trajectory is None:
+        return None
+    fused = read_trajectory(trajectory)
+    t = np.asarray(t, dtype=np.float64)
+    out = np.full((len(t), 3), np.nan)
+    inside = (t >= fused.t[0]) & (t <= fused.t[-1])
+    if inside.any():
+        out[inside] = se3.interpolate(fused.t, fused.T_world_base, t[inside])[:, :3, 3]
+    return out
+
+
 def trajectory_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
                     sfm: StageResult | None = None) -> StageResult | None:
     """Sweeps -> kiss-icp (3-D clouds) fused with wheel odometry, the camera map (when given) and GNSS in gtsam;
@@ -481,7 +499,7 @@ def lpc_truth(trajectory: StageResult, truth_trajectory: Trajectory, config: Far
     return A, Similarity(1.0, A[:3, :3], A[:3, 3]), traj
 
 
-def _odometry(T_first_k: F64, rng: np.random.Generator) -> F64:
+def query_odometry(T_first_k: F64, rng: np.random.Generator) -> F64:
     """The platform's odometry over a query sequence (K, 4, 4): the true steps between its sweeps with the errors of
     LPC_ODOMETRY_SCALE_SIGMA (one scale per sequence) and LPC_ODOMETRY_YAW_SIGMA_DEG (a heading random walk per
     step), as a robot's own short-range odometry would give them."""
@@ -505,7 +523,7 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     fit alone.
 
     A query of several sweeps is the L-PC accumulated as the platform moves (stages.lpc.accumulate_lpc), its sweeps
-    placed by the platform's odometry (`_odometry`: the true motion with a short-range odometry's errors, as the
+    placed by the platform's odometry (`query_odometry`: the true motion with a short-range odometry's errors, as the
     guess stands for GNSS). It is localised at 1, 2, 4, ... sweeps and with all of them (seed 001 Fig. 10, the
     error against the L-PC's length) by stages.lpc.lpc_growth_curve: the first from the guess, each later one
     tracked from the last verified answer, and from the guess again when that does not verify (2018-05-15 S02:
@@ -517,7 +535,7 @@ def _lpc(survey, ingest: StageResult, gpc: StageResult, config: FarmmapConfig, t
     cloud, rows, odo_rng = prepare_map(load_gpc(gpc), config.lpc), [], np.random.default_rng(1)  # once for all queries
     prepare_s = time.perf_counter() - t0
     for q in lpc_queries(survey, ingest, truth_to_map, to_map):
-        odometry = _odometry(q.T_first_k, odo_rng)
+        odometry = query_odometry(q.T_first_k, odo_rng)
         acc = accumulate_lpc(q.sweeps, odometry)
         at = sorted({*(n for n in (2**i for i in range(8)) if n < len(q.sweeps)), len(q.sweeps)})
         steps = [{"n_sweeps": g.n_sweeps, "ok": g.ok, "error_mm": g.translation_error_mm,

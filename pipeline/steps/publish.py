@@ -29,7 +29,7 @@ from pipeline.artefacts import StageResult
 from pipeline.config import FarmmapConfig
 from pipeline.errors import InputError
 from pipeline.steps.common import SurveyRef, field_of, read_csv, write_csv
-from pipeline.steps.season_eval import season_localisation, season_rmse, season_truth
+from pipeline.steps.season_eval import season_localisation, season_lpc, season_rmse, season_truth
 from pipeline.store import MapStore
 from pipeline.runlog import event
 
@@ -334,12 +334,16 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
     from pipeline.steps.lidar import load_gpc
 
     cloud = load_gpc(gpc) if gpc is not None else None  # the merge takes its posts, the version its points
-    lidar_frame = None
+    lidar_frame, lidar_trajectory = None, None
     if gpc is not None:  # the lidar map took the camera map at the lidar's metric scale: both share that frame
-        from pipeline.steps.lidar import camera_to_lidar
+        from functools import partial
+
+        from pipeline.steps.lidar import camera_to_lidar, lidar_positions
 
         lidar_frame = camera_to_lidar(ref, config, ingest, sfm)
-    merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants, cloud, lidar_frame)
+        lidar_trajectory = partial(lidar_positions, ref, config, ingest, sfm)  # places the lidar map in the season
+    merged = merge_date(store, ref.field, ref.date, config, ingest, keyframes, sfm, plants, cloud, lidar_frame,
+                        lidar_trajectory)
     with tempfile.TemporaryDirectory(prefix="farmmap-publish-") as tmp:
         staging = Path(tmp)
         _copy(ingest, ["rig.json"], staging)
@@ -369,8 +373,9 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
         if lidar_eval is not None:
             date_metrics["lidar"] = json.loads((lidar_eval.path / "metrics.json").read_text())
         season_parent = merged.parent
-        earlier = (dict(season_parent.read_json("metrics.json").get("dates", {}))
-                   if season_parent is not None and "metrics.json" in season_parent.files else {})
+        parent_metrics = (season_parent.read_json("metrics.json")
+                          if season_parent is not None and "metrics.json" in season_parent.files else {})
+        earlier = dict(parent_metrics.get("dates", {}))
         earlier.pop(ref.date, None)
         timings = {r.stage: r.report().get("seconds") for r in (sfm, grid, gpc, plants) if r is not None}
         report = merged.report
@@ -388,6 +393,12 @@ def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest:
             merge["trajectory_rmse_cm"] = rmse
         if localisation := season_localisation(staging, ref.date, truths, config):
             merge["localisation"] = localisation
+        lpc = {d: v for d, v in parent_metrics.get("merge", {}).get("lpc", {}).items() if d != ref.date}  # as the
+        # version each earlier date published judged it (that version holds its G-PC)
+        if cloud is not None and (newest := season_lpc(staging, ref.date, truths, ingest, config)):
+            lpc[ref.date] = newest
+        if lpc:
+            merge["lpc"] = dict(sorted(lpc.items()))
         if np.isfinite(report.get("plant_centre_consistency_rms_m") or np.nan):  # absent without plants on two dates
             merge["plant_centre_consistency_rms_cm"] = report["plant_centre_consistency_rms_m"] * 100.0
         metrics = {"dates": {**earlier, ref.date: date_metrics}, "merge": merge,

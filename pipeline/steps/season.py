@@ -124,9 +124,11 @@ def _moved_poses(T: F64, F: F64) -> F64:
 
 
 def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResult | None, config: FarmmapConfig,
-             gpc: Any = None, lidar_frame: F64 | None = None):
+             gpc: Any = None, lidar_frame: F64 | None = None, lidar_trajectory: Any = None):
     """The date's DateMap (own frame): base_link keyframe poses, GNSS fixes, plants (none without the lidar map)
-    and the posts of its G-PC (none without one, or with season.structure.enabled off).
+    and the posts of its G-PC (none without one, or with season.structure.enabled off); lidar_trajectory: a
+    function of times (K,) -> the lidar trajectory's positions (K, 3) there (pipeline.steps.lidar.lidar_positions),
+    which places the lidar map in the season, or None.
 
     lidar_frame (4, 4): the similarity from the camera map's frame to the lidar map's (pipeline.steps.lidar
     camera_to_lidar: the lidar's metric scale of the camera map), applied to the keyframes so that both maps of
@@ -157,7 +159,8 @@ def date_map(date: str, ingest: StageResult, sfm: StageResult, plants: StageResu
     structure = None
     if gpc is not None and config.season.structure.enabled:
         structure = post_centres(gpc.points[~gpc.is_ground], gpc.ground_height_at, config.season.structure)
-    return DateMap(date, t[keep], T_base[keep], p, gnss, structure)
+    lidar_xyz = lidar_trajectory(t[keep]) if lidar_trajectory is not None else None
+    return DateMap(date, t[keep], T_base[keep], p, gnss, structure, lidar_xyz=lidar_xyz)
 
 
 def _visual(parent: MapVersion, ref_date: str, parent_warp: Any, ref_keyframes: tuple[F64, F64], date: str,
@@ -202,10 +205,10 @@ def _visual(parent: MapVersion, ref_date: str, parent_warp: Any, ref_keyframes: 
 
 def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, ingest: StageResult,
                keyframes: StageResult, sfm: StageResult, plants: StageResult | None, gpc: Any = None,
-               lidar_frame: F64 | None = None) -> Merged:
+               lidar_frame: F64 | None = None, lidar_trajectory: Any = None) -> Merged:
     """Merge the date into the season of the version it extends (a new season when there is none); gpc: the
     date's loaded G-PC (stages.gpc.Gpc), whose posts anchor the registration, or None; lidar_frame: the camera
-    map frame -> lidar map frame similarity (date_map), None: the identity.
+    map frame -> lidar map frame similarity (date_map), None: the identity; lidar_trajectory: date_map's.
 
     Each date's frame in the season (season.json "frames") is its camera map's frame moved by lidar_frame (the
     lidar's metric scale), then scaled by the visual fit to the season; its correction (own camera map frame ->
@@ -237,7 +240,7 @@ def merge_date(store: MapStore, field: str, date: str, config: FarmmapConfig, in
     # the date's own frame at the season's scale: the visual fit's, when it tied the date to the season
     scales[date] = float(visual["scale"]) if constraints else 1.0
     frames[date] = _scaling(scales[date]) @ S
-    dm = scaled_date_map(date_map(date, ingest, sfm, plants, config, gpc, S), scales[date])
+    dm = scaled_date_map(date_map(date, ingest, sfm, plants, config, gpc, S, lidar_trajectory), scales[date])
     result = merge_season([dm], config.season, previous=state, constraints=constraints)
     report = {"parent": parent.name if parent else None, "visual": visual, "scales": dict(scales),
               "frames": {d: F.tolist() for d, F in frames.items()},

@@ -1,6 +1,6 @@
 """The merged season judged against ground truth (issue 5's targets), on a version folder being published.
 
-Two figures, for every date of the version whose survey folder has ground truth:
+Three figures; the first two for every date of the version whose survey folder has ground truth:
 - `trajectory_rmse_cm`: the date's keyframes (base_link) in the merged map against the truth, after ONE
   similarity fitted over every date's keyframes together (stages.evaluate.season_alignment). Each date's own
   GNSS bias (about 2 m) shows here unless the merge removed it.
@@ -12,6 +12,9 @@ Two figures, for every date of the version whose survey folder has ground truth:
   merged map (LocalTruthToMap, the per-date camera_eval's `query_frame: local`). A query answered from another
   date's keyframes that the merge left a few cm off date D's therefore shows that offset: it is the
   disagreement between dates that a robot on date D would meet.
+- `lpc` (season_lpc): the newest date's L-PC queries localised in the version's G-PC as a robot does, against
+  the truth in the season's frame (the first date's too); earlier dates keep the figures of the versions they
+  published.
 """
 
 from __future__ import annotations
@@ -120,4 +123,82 @@ def season_localisation(folder: Path, ref_date: str, truths: dict[str, DateTruth
                      "position_error_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors).items()},
                      "answered_by": {d: answered.count(d) for d in sorted(set(answered) - {None})},
                      "query_errors_cm": [round(float(e), 2) if np.isfinite(e) else None for e in errors]}
+    return out
+
+
+def season_lpc(folder: Path, ref_date: str, truths: dict[str, DateTruth], ingest: Any, config: FarmmapConfig
+               ) -> dict[str, Any]:
+    """The newest date's L-PC queries localised in the version's G-PC (folder/gpc.ply), exactly as a robot does
+    with `farmmap localize --cloud F --guess x,y,yaw` (pipeline.localize: the G-PC as the version holds it, the
+    guess levelled onto its ground), against the truth in the merged map's frame; {} without a G-PC or without the
+    date's truth. The first date of a season is judged too: its lidar map is placed in the season like any
+    other's (stages.season.merge._lidar_corrections), after its camera map.
+
+    Decisions:
+    - Only the newest date (ref_date): the version holds the newest G-PC, the field as the robot meets it now.
+      Each earlier date was judged so in the version its date published (that version holds its G-PC, and stays
+      loadable); publish carries those entries forward.
+    - The L-PCs are lidar_eval's (pipeline.steps.lidar.lpc_queries and query_odometry, the same random streams:
+      the same sweeps, odometry errors and guesses), so both figures stand side by side. The first sweep is
+      localised from the guess, the whole L-PC tracked from that answer (stages.lpc.lpc_growth_curve; lidar_eval
+      also localises it at 2, 4, ... sweeps). From the guess alone, the whole 8-sweep L-PC's features and gated
+      RANSAC took 18 s a query on 2018-07-08, against about 4 s for the two steps.
+    - The truth goes into the merged frame by the one similarity over every date's keyframes (the frame of
+      trajectory_rmse_cm). The headline lpc_error_* figures are there. The G-PC was moved into that frame by the
+      merge's lidar correction of the date, so the error holds whatever the merge left between the date's lidar
+      map and the season's frame.
+    - `lpc_error_median_local_mm` / `_max_local_mm` judge the same answers where the camera queries are judged
+      (season_localisation: plus date D's keyframes' local displacement in the merged map). The lidar map moves
+      rigidly while the camera map bends (10-17 mm median between the two trajectories of a full demo date), so
+      these hold the camera map's bending too: how far a robot's lidar answer lies from its camera answer."""
+    import math
+    import time
+
+    from pipeline.errors import InputError
+    from pipeline.localize import guess_pose, read_version_gpc
+    from pipeline.steps.lidar import lpc_queries, query_odometry
+    from stages import evaluate
+    from stages.lpc import accumulate_lpc, lpc_growth_curve, pose_error, prepare_map
+
+    if ref_date not in truths or not (folder / "gpc.ply").exists():
+        return {}
+    started = time.perf_counter()
+    gpc = read_version_gpc(folder / "gpc.ply", f"the version of {ref_date} being published")
+    if isinstance(gpc, str):  # the merge wrote it: not the user's input
+        raise RuntimeError(gpc)
+    prepared = prepare_map(gpc, config.lpc)
+    prepare_s = time.perf_counter() - started
+    to_map = evaluate.season_alignment({d: t.map_xyz for d, t in truths.items()},
+                                       {d: t.true_xyz for d, t in truths.items()})
+    A = np.eye(4)  # the alignment's rotation and shift: the true poses' orientation in the merged frame
+    A[:3, :3], A[:3, 3] = to_map.R, to_map.t
+    t = truths[ref_date]
+    local_map = evaluate.LocalTruthToMap(to_map, t.true_xyz, t.map_xyz, config.evaluate.local_sigma_m)
+    rows: list[dict[str, Any]] = []
+    odo_rng = np.random.default_rng(1)  # lidar_eval's
+    for q in lpc_queries(t.survey, ingest, A, to_map):
+        sweeps = accumulate_lpc(q.sweeps, query_odometry(q.T_first_k, odo_rng)).sweeps()
+        yaw = math.degrees(math.atan2(q.guess[1, 0], q.guess[0, 0]))
+        row: dict[str, Any] = {"file": q.file, "n_sweeps": len(sweeps)}
+        try:
+            guess = guess_pose((q.guess[0, 3], q.guess[1, 3], yaw), sweeps[0], gpc)
+            last = lpc_growth_curve(sweeps, q.T_true, prepared, config.lpc, guess, sorted({1, len(sweeps)}))[-1]
+        except InputError as exc:  # e.g. no L-PC point within lpc.max_range_m
+            rows.append({**row, "ok": False, "reason": str(exc)})
+            continue
+        T_local = q.T_true.copy()
+        T_local[:3, 3] = local_map.apply((np.linalg.inv(A) @ q.T_global)[None, :3, 3])[0]
+        rows.append({**row, "ok": last.ok, "reason": last.reason, "error_mm": round(last.translation_error_mm, 3),
+                     "error_deg": round(last.rotation_error_deg, 4),
+                     "error_local_mm": round(pose_error(last.T_map_local, T_local)[0], 3)})
+    if not rows:
+        return {}
+    ok = [r for r in rows if r["ok"]]
+    out: dict[str, Any] = {"gpc_date": ref_date, "n_queries": len(rows), "n_ok": len(ok),
+                           "success_rate": round(len(ok) / len(rows), 4)}
+    for key, suffix in (("error_mm", ""), ("error_local_mm", "_local")) if ok else ():
+        e = [r[key] for r in ok]
+        out.update({f"lpc_error_median{suffix}_mm": round(float(np.median(e)), 3),
+                    f"lpc_error_max{suffix}_mm": round(float(np.max(e)), 3)})
+    out.update(prepare_map_s=round(prepare_s, 1), seconds=round(time.perf_counter() - started, 1), queries=rows)
     return out

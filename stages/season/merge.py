@@ -30,6 +30,12 @@ from stages.season.state import SeasonState
 from stages.season.types import F64, CrossDateConstraint, DateMap, Registration, SeasonError, as_points
 
 
+# the lidar trajectory places its map (_lidar_corrections) when this many of its poses have a common position and
+# they spread across the field (the narrower extent's standard deviation, m): a straight path leaves the roll about
+# itself unfixed
+MIN_LIDAR_FIT_POSES, MIN_LIDAR_FIT_SPREAD_M = 10, 0.5
+
+
 @dataclass(frozen=True, eq=False)
 class SeasonResult:
     """The merged season: per-date corrections to apply to that date's products, poses, plants, the graph."""
@@ -90,7 +96,8 @@ def merge_season(new_dates: Sequence[DateMap], config: SeasonConfig, *, previous
     poses = poses_of(values, kfs)
     fits = {k.date: rigid_correction(k.T_own, poses[k.date]) for k in kfs}
     corr = {d: f[0] for d, f in fits.items()}
-    lidar = _lidar_corrections(prev, before, new_dates, corr, regs)
+    lidar = _lidar_corrections(prev, before, new_dates, corr, regs, _common_positions(new_dates, kfs, poses, corr, cons,
+                                                                                        config.warp))
     corrected = {d: apply(lidar[d], as_points(p.centres, "plant centres")) for d, p in zip(dates, plants)}
     radius = {d: p.radius_m for d, p in zip(dates, plants)}
     height = {d: p.height_m for d, p in zip(dates, plants)}
@@ -135,22 +142,61 @@ def _guessed_corrections(prev: SeasonState, before: dict[str, F64], new_dates: S
     return guess
 
 
-def _lidar_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Sequence[DateMap],
-                       corr: dict[str, F64], regs: Sequence[tuple[str, str, Registration]]) -> dict[str, F64]:
-    """Each date's lidar map frame -> common frame. An earlier date's moves with its camera correction's change.
-    A new date with one frame (DateMap.scale 1) takes its camera correction; a rescaled one its best accepted plant
-    registration (most inliers) to an earlier date, and without one its camera correction.
+def _common_positions(new_dates: Sequence[DateMap], kfs: Sequence[Any], poses: dict[str, F64], corr: dict[str, F64],
+                      cons: Sequence[CrossDateConstraint], warp: bool) -> dict[str, F64]:
+    """Each new date's trajectory positions (K, 3) in the common frame, as the version shows its keyframes: bent
+    by the graph (stages.season.warp) when warp is on and a cross-date constraint ties the date, else moved by
+    its rigid correction (stages.season.warp.season_warps' rule)."""
+    from stages.season.warp import DateWarp
 
-    Why apart from the camera map's: the camera map is rescaled to the season by the visual fit (pipeline.steps.season)
-    and the lidar map is not: it is metric (stages.trajectory.scale; before that measured the scale, the full demo
-    dates' camera maps differed by up to 1.2 % and 2018-06-02's plants registered to the two earlier dates' with 47
-    and 43 inliers as they were, 14 and 12 scaled like its camera map). The two are placed each by its own ties. Put in the graph as rigid constraints, the plants pulled the rescaled camera maps
-    apart (trajectory RMSE 4.0, 3.2 and 6.6 cm on three dates, against 1.8, 1.4 and 1.1 cm without them); placed by
-    the camera correction, the plants of 2018-06-02 missed the earlier dates' (consistency 3.8 cm against 2.3)."""
+    tied = {d for c in cons for d in (c.date_a, c.date_b)}
+    graph = {k.date: k for k in kfs}
+    out: dict[str, F64] = {}
+    for dm in new_dates:
+        if warp and dm.date in tied:
+            kf = graph[dm.date]
+            out[dm.date] = DateWarp.of(kf.t, kf.T_own, poses[dm.date]).poses(dm.T_world_base, dm.t)[:, :3, 3]
+        else:
+            out[dm.date] = apply(corr[dm.date], dm.T_world_base[:, :3, 3])
+    return out
+
+
+def _lidar_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Sequence[DateMap],
+                       corr: dict[str, F64], regs: Sequence[tuple[str, str, Registration]],
+                       common: dict[str, F64]) -> dict[str, F64]:
+    """Each date's lidar map frame -> common frame. An earlier date's moves with its camera correction's change.
+    A new date with its lidar trajectory (DateMap.lidar_xyz) takes the rigid fit of that trajectory, at every
+    trajectory time of the date, onto the date's positions in the common frame (common: _common_positions);
+    without one, a date with one frame (DateMap.scale 1) takes its camera correction, a rescaled one its best
+    accepted plant registration (most inliers) to an earlier date, and without one its camera correction.
+
+    Why the trajectory: the lidar map then sits where the version shows the date's camera map, on average over
+    the whole survey. Placed by the plant registrations (a chain back to the first date), each full demo date's
+    lidar map sat 1.0-1.3 cm off that fit (v0004 of 2026-12-24), and 2018-07-08's L-PC queries, localised in the
+    version's G-PC, came out 13.8 mm median and 29.4 mm max off the truth in the merged frame (3.1 / 6.1 mm in
+    the date's own map). Fitting the graph's 62 keyframes of a date instead of its ~400 keyframes did not help
+    (07-08: 13.5 mm median off the merged frame): the camera and lidar trajectories of a date differ by 10-17 mm
+    median, correlated along the survey, and only the whole survey averages that out (mean under 2 mm).
+
+    Why apart from the camera map's at all: the camera map is rescaled to the season by the visual fit
+    (pipeline.steps.season) and the lidar map is not: it is metric (stages.trajectory.scale; before that measured
+    the scale, the full demo dates' camera maps differed by up to 1.2 % and 2018-06-02's plants registered to the
+    two earlier dates' with 47 and 43 inliers as they were, 14 and 12 scaled like its camera map). Put in the graph
+    as rigid constraints, the plants pulled the rescaled camera maps apart (trajectory RMSE 4.0, 3.2 and 6.6 cm on
+    three dates, against 1.8, 1.4 and 1.1 cm without them); placed by the camera correction, the plants of
+    2018-06-02 missed the earlier dates' (consistency 3.8 cm against 2.3)."""
+    from stages.season.geometry import kabsch_3d
+
     out: dict[str, F64] = {}
     for d, L in zip(prev.dates, prev.lidar_corrections_or_none()):
         out[d] = corr[d] @ inv(before[d]) @ (L if L is not None else before[d])
     for dm in new_dates:
+        if dm.lidar_xyz is not None:
+            ok = np.isfinite(dm.lidar_xyz).all(axis=1) & np.isfinite(common[dm.date]).all(axis=1)
+            xy = dm.lidar_xyz[ok, :2] - dm.lidar_xyz[ok, :2].mean(axis=0) if ok.sum() >= MIN_LIDAR_FIT_POSES else None
+            if xy is not None and np.linalg.eigvalsh(xy.T @ xy / len(xy))[0] >= MIN_LIDAR_FIT_SPREAD_M**2:
+                out[dm.date] = kabsch_3d(dm.lidar_xyz[ok], common[dm.date][ok], np.ones(int(ok.sum())))
+                continue
         if dm.scale == 1.0:  # one frame: the graph (which holds the plant constraints) places both maps
             out[dm.date] = corr[dm.date]
             continue

@@ -90,6 +90,8 @@ class DateMap:
     gnss: DateGnss | None = None
     structure: F64 | None = None  # (S, 2|3) static structure points (posts, shed corners), or None
     scale: float = 1.0  # the factor the camera map's frame (T_world_base) was scaled by (scaled_date_map)
+    lidar_xyz: F64 | None = None  # (K, 3) the lidar trajectory's base_link at times t, in the lidar map's frame
+    # (NaN where it has no pose), or None without a lidar map: what places the lidar map (merge._lidar_corrections)
 
     def __post_init__(self) -> None:
         t = np.asarray(self.t, dtype=np.float64)
@@ -104,6 +106,11 @@ class DateMap:
         if self.structure is not None:
             object.__setattr__(self, "structure", np.asarray(self.structure, dtype=np.float64))
             as_points(self.structure, f"date {self.date}: structure points")
+        if self.lidar_xyz is not None:
+            xyz = np.asarray(self.lidar_xyz, dtype=np.float64)
+            if xyz.shape != (len(t), 3):
+                raise SeasonError(f"season: date {self.date}: lidar_xyz needs shape ({len(t)}, 3), got {xyz.shape}")
+            object.__setattr__(self, "lidar_xyz", xyz)
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,9 +157,10 @@ def scaled_date_map(dm: DateMap, scale: float) -> DateMap:
     """The date with its camera map's frame (trajectory positions) scaled by `scale` about the origin, to the
     season's scale (the visual fit's). The lidar map (plant centres, structure) keeps its frame, which is metric
     (the lidar trajectory measures its scale: stages.trajectory.scale), and the merge places it by its own
-    registrations (stages.season.merge._lidar_corrections). GNSS fixes measure the world, not the map: kept."""
+    registrations or its own trajectory (lidar_xyz; stages.season.merge._lidar_corrections). GNSS fixes measure
+    the world, not the map: kept."""
     if scale == 1.0:
         return dm
     T = np.array(dm.T_world_base, dtype=np.float64, copy=True)
     T[:, :3, 3] *= scale
-    return DateMap(dm.date, dm.t, T, dm.plants, dm.gnss, dm.structure, scale * dm.scale)
+    return DateMap(dm.date, dm.t, T, dm.plants, dm.gnss, dm.structure, scale * dm.scale, dm.lidar_xyz)

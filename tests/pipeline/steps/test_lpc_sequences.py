@@ -40,7 +40,7 @@ def test_the_query_odometry_is_the_true_motion_with_a_small_drift(monkeypatch: p
     """lidar_eval's odometry over a sequence: the true steps, one scale error per sequence and a heading walk."""
     steps = np.tile(np.eye(4), (8, 1, 1))
     steps[:, 0, 3] = 0.2 * np.arange(8)  # 20 cm forward a sweep
-    odo = lidar._odometry(steps, np.random.default_rng(0))
+    odo = lidar.query_odometry(steps, np.random.default_rng(0))
     assert np.allclose(odo[0], np.eye(4))
     end = np.linalg.norm(odo[-1][:3, 3] - steps[-1][:3, 3])
     assert 0 < end < 0.01  # 1.4 m of creeping: 0.2 % of scale is 2.8 mm at one sigma
@@ -48,4 +48,4 @@ def test_the_query_odometry_is_the_true_motion_with_a_small_drift(monkeypatch: p
     assert 0 < max(map(abs, drift)) < 0.2
     monkeypatch.setattr(lidar, "LPC_ODOMETRY_SCALE_SIGMA", 0.0)
     monkeypatch.setattr(lidar, "LPC_ODOMETRY_YAW_SIGMA_DEG", 0.0)
-    assert np.allclose(lidar._odometry(steps, np.random.default_rng(0)), steps)  # no error: the truth itself
+    assert np.allclose(lidar.query_odometry(steps, np.random.default_rng(0)), steps)  # no error: the truth itself

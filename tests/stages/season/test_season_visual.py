@@ -213,6 +213,51 @@ def test_a_date_off_the_seasons_scale_is_taken_at_it():
     assert np.sqrt(np.mean(np.sum((off - want_r) ** 2, axis=1))) > 0.04
 
 
+def test_a_date_with_its_lidar_trajectory_puts_its_lidar_map_where_its_camera_map_lies():
+    """As above, the new date's camera map is 1.2 % too large and its lidar map metric, but its plant centres are
+    1.5 cm off across the rows (a lean its lidar map did not take out): placed by the plant registration, its lidar
+    map lands centimetres off where the season puts the date's camera map; placed by its lidar trajectory
+    (DateMap.lidar_xyz, the fused trajectory at the keyframe times), on it."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from season_sim import make_season
+
+    from stages.season.types import DatePlants, scaled_date_map
+
+    season = make_season(seed=12, dates=("2018-05-04", "2018-05-15"), yaw_sigma=0.0, rows=4, per_row=40)
+    m1 = season.maps[1]
+    big = 1.012
+    T1 = m1.T_world_base.copy()
+    T1[:, :3, 3] *= big  # the camera map's frame
+    leaning = DatePlants(m1.plants.centres + [0.0, 0.015, 0.0], m1.plants.radius_m, m1.plants.height_m)
+    config = SeasonConfig()
+    first = merge_season(season.maps[:1], config)
+    rng = np.random.default_rng(5)
+    B0, B1 = season.bias
+    cams = _poses(season.truth_T[1][::10, :3, 3] + [0.0, 0.0, 1.0])
+    own = B1 @ cams
+    own[:, :3, 3] *= big
+    prev = _moved(first.corrections["2018-05-04"] @ B0, cams, rng, sigma_m=0.005)
+    c, report = visual_constraint(own, prev, first.corrections["2018-05-04"], "2018-05-04", "2018-05-15", config.visual)
+    assert c is not None
+    lidar_xyz = m1.T_world_base[:, :3, 3]  # the lidar map's trajectory (its frame, metric), at the keyframe times
+
+    def off_cm(lidar_given: bool) -> float:
+        dm = DateMap(m1.date, m1.t, T1, leaning, m1.gnss, lidar_xyz=lidar_xyz if lidar_given else None)
+        merged = merge_season([scaled_date_map(dm, report["scale"])], config, previous=first.state, constraints=[c])
+        C1, L = merged.corrections["2018-05-15"], merged.lidar_corrections["2018-05-15"]
+        C1 = C1 @ np.diag([report["scale"]] * 3 + [1.0])  # from the camera map's own frame, as T1 has it
+        want = T1[:, :3, 3] @ C1[:3, :3].T + C1[:3, 3]  # where the season puts the date's camera map
+        return float(np.sqrt(np.mean(np.sum((lidar_xyz @ L[:3, :3].T + L[:3, 3] - want) ** 2, axis=1)))) * 100
+
+    by_plants, by_trajectory = off_cm(False), off_cm(True)
+    print(f"\nthe lidar map off the season: by its plants {by_plants:.2f} cm, by its trajectory {by_trajectory:.2f} cm")
+    assert by_plants > 0.5  # measured 0.74 cm: the plants' 1.5 cm, less what the camera map is off itself
+    assert by_trajectory < 0.3  # measured 0.13 cm: the camera map's bend in the season against a rigid fit
+
+
 def test_ties_along_the_survey_hold_the_dates_together_where_one_tie_at_the_centre_does_not():
     """The second date's own frame turned by 0.5 deg about a far point against the first's (its own GNSS heading)
     and its fixes 0.5 m noisy: one rigid tie enters the graph at the keyframes' centre and the rest of the date
