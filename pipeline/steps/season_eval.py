@@ -141,8 +141,8 @@ def season_lpc(folder: Path, ref_date: str, truths: dict[str, DateTruth], ingest
     - The L-PCs are lidar_eval's (pipeline.steps.lidar.lpc_queries and query_odometry, the same random streams:
       the same sweeps, odometry errors and guesses), so both figures stand side by side. The first sweep is
       localised from the guess, the whole L-PC tracked from that answer (stages.lpc.lpc_growth_curve; lidar_eval
-      also localises it at 2, 4, ... sweeps). From the guess alone, the whole 8-sweep L-PC's features and gated
-      RANSAC took 18 s a query on 2018-07-08, against about 4 s for the two steps.
+      also localises it at 2, 4, ... sweeps). From the guess alone, the whole 8-sweep L-PC (its features and
+      gated RANSAC) took 18 s a query on 2018-07-08 beside another job; the two steps take about 10 s alone.
     - The truth goes into the merged frame by the one similarity over every date's keyframes (the frame of
       trajectory_rmse_cm). The headline lpc_error_* figures are there. The G-PC was moved into that frame by the
       merge's lidar correction of the date, so the error holds whatever the merge left between the date's lidar
