@@ -146,14 +146,14 @@ def _common_positions(new_dates: Sequence[DateMap], kfs: Sequence[Any], poses: d
                       cons: Sequence[CrossDateConstraint], warp: bool) -> dict[str, F64]:
     """Each new date's trajectory positions (K, 3) in the common frame, as the version shows its keyframes: bent
     by the graph (stages.season.warp) when warp is on and a cross-date constraint ties the date, else moved by
-    its rigid correction (stages.season.warp.season_warps' rule)."""
-    from stages.season.warp import DateWarp
+    its rigid correction (stages.season.warp.warped_dates, as season_warps bends the version's keyframes)."""
+    from stages.season.warp import DateWarp, warped_dates
 
-    tied = {d for c in cons for d in (c.date_a, c.date_b)}
+    bent = warped_dates(cons, warp)
     graph = {k.date: k for k in kfs}
     out: dict[str, F64] = {}
     for dm in new_dates:
-        if warp and dm.date in tied:
+        if dm.date in bent:
             kf = graph[dm.date]
             out[dm.date] = DateWarp.of(kf.t, kf.T_own, poses[dm.date]).poses(dm.T_world_base, dm.t)[:, :3, 3]
         else:
@@ -193,8 +193,7 @@ def _lidar_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Seq
     for dm in new_dates:
         if dm.lidar_xyz is not None:
             ok = np.isfinite(dm.lidar_xyz).all(axis=1) & np.isfinite(common[dm.date]).all(axis=1)
-            xy = dm.lidar_xyz[ok, :2] - dm.lidar_xyz[ok, :2].mean(axis=0) if ok.sum() >= MIN_LIDAR_FIT_POSES else None
-            if xy is not None and np.linalg.eigvalsh(xy.T @ xy / len(xy))[0] >= MIN_LIDAR_FIT_SPREAD_M**2:
+            if _spreads(dm.lidar_xyz[ok]):
                 out[dm.date] = kabsch_3d(dm.lidar_xyz[ok], common[dm.date][ok], np.ones(int(ok.sum())))
                 continue
         if dm.scale == 1.0:  # one frame: the graph (which holds the plant constraints) places both maps
@@ -207,6 +206,15 @@ def _lidar_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Seq
         else:
             out[dm.date] = corr[dm.date]
     return out
+
+
+def _spreads(xyz: F64) -> bool:
+    """At least MIN_LIDAR_FIT_POSES positions (N, 3) whose narrower horizontal extent has a standard deviation of
+    MIN_LIDAR_FIT_SPREAD_M or more."""
+    if len(xyz) < MIN_LIDAR_FIT_POSES:
+        return False
+    xy = xyz[:, :2] - xyz[:, :2].mean(axis=0)
+    return bool(np.linalg.eigvalsh(xy.T @ xy / len(xy))[0] >= MIN_LIDAR_FIT_SPREAD_M**2)
 
 
 def _report(kfs: list, cons: list[CrossDateConstraint], regs: list, lm: dict[str, Any], poses: dict[str, F64],

@@ -27,12 +27,13 @@ warp, the two-date season's 2018-05-04 queries (21 of 22 answered from
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Iterable
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from stages.season.geometry import apply
-from stages.season.types import F64
+from stages.season.types import F64, CrossDateConstraint
 
 if TYPE_CHECKING:
     from stages.season.state import SeasonState
@@ -98,10 +99,15 @@ def _applied(A: F64, T: F64) -> F64:
     return out
 
 
+def warped_dates(constraints: Iterable[CrossDateConstraint], warp: bool) -> set[str]:
+    """The dates the graph bends (warp on, and a cross-date constraint ties the date); the others move rigidly."""
+    return {d for c in constraints for d in (c.date_a, c.date_b)} if warp else set()
+
+
 def season_warps(state: SeasonState, warp: bool, rigid: dict[str, F64]) -> dict[str, DateWarp]:
     """Each date's warp from the state's keyframes (times, own poses) and optimised poses. A date no cross-date
     constraint of the state ties, and every date when warp is False, takes its rigid correction (rigid[date]):
     alone, what bends it in the graph is its own GNSS, whose noise would only bend a map that is right."""
-    tied = {d for c in state.constraints for d in (c.date_a, c.date_b)}
-    return {kf.date: DateWarp.of(kf.t, kf.T_own, T) if warp and kf.date in tied else DateWarp.rigid(rigid[kf.date])
+    bent = warped_dates(state.constraints, warp)
+    return {kf.date: DateWarp.of(kf.t, kf.T_own, T) if kf.date in bent else DateWarp.rigid(rigid[kf.date])
             for kf, T in zip(state.keyframes, state.poses)}
