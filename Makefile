@@ -9,6 +9,9 @@ FIELD ?= demo
 DATE ?= 2018-05-04
 SURVEYS ?= data/surveys
 STORE ?= data/maps
+# pytest-xdist workers for `make test`: two, one per core of the reference machine (2 cores, 24 GiB). The demo
+# season's tests share one worker (tests/conftest.py); more workers need about 3 GiB of memory each.
+TEST_WORKERS ?= 2
 export DAGSTER_HOME := $(CURDIR)/data/dagster
 # Debian packages whose shared libraries open3d (and VTK off screen) load at import time.
 SYSTEM_PACKAGES := libusb-1.0-0 libgomp1 libgl1 libegl1 libx11-6 libxrender1
@@ -74,15 +77,15 @@ validate: setup  ## validate the survey of DATE
 config: setup  ## print the resolved config
 	$(FARMMAP) config show --field $(FIELD)
 
-test: setup  ## run the whole test suite (what CI runs): pytest, then the cluster test
-	$(PY) -m pytest -q -m "not cluster"
+test: setup  ## run the whole test suite (what CI runs): pytest on TEST_WORKERS processes, then the cluster test
+	$(PY) -m pytest -q -m "not cluster" -n $(TEST_WORKERS) --dist loadgroup
 	$(MAKE) test-cluster
 
 test-cluster: setup cluster-deps  ## two demo dates through Postgres, Redis and two Celery workers, against the local run
 	PY=$(PY) scripts/test-cluster.sh
 
 test-fast: setup  ## the test suite without the slow end-to-end tests
-	$(PY) -m pytest -q -m "not slow and not cluster"
+	$(PY) -m pytest -q -m "not slow and not cluster" -n $(TEST_WORKERS) --dist loadgroup
 
 BENCH_PRESET ?=
 bench: setup  ## run the benchmarks, writing JSON under data/bench (BENCH_PRESET=quick for a smoke run)

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-import shutil
+import os
+
+# OpenMP threads spin while they wait (GNU libgomp's default), so two pytest-xdist workers running pycolmap or
+# open3d at once slowed each other 10-60x on two cores; passive waiting leaves the core to the other worker
+# (docs/design.md, "The suite's time"). Set before anything loads an OpenMP runtime; workers inherit it.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import shutil  # noqa: E402
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -53,3 +60,18 @@ def valid_survey(make_survey: MakeSurvey) -> Path:
 def demo_season(tmp_path_factory: pytest.TempPathFactory) -> DemoSeason:
     """Three simulated dates: the first built with `farmmap map`, the next two by the READY sensor's runs (slow)."""
     return build_demo_season(tmp_path_factory.mktemp("demo-season"))
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under pytest-xdist (`make test` runs `-n 2 --dist loadgroup`), keep each module on one worker, so that its
+    module-scoped fixtures are built once, and every test of the demo season on one worker, so that its
+    session fixture (about 4 minutes) is built once, and first: the longest group, started last, would leave
+    the other worker idle at the end. Without xdist this does nothing."""
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    season = [item for item in items if "demo_season" in getattr(item, "fixturenames", ())]
+    in_season = {item.nodeid for item in season}
+    for item in items:
+        group = "demo_season" if item.nodeid in in_season else item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(group))
+    items[:] = season + [item for item in items if item.nodeid not in in_season]
