@@ -72,7 +72,10 @@ class RelocConfig(BaseModel):
     )
     # --- absolute pose (pycolmap.estimate_and_refine_absolute_pose) ---
     max_error_px: float = Field(
-        default=8.0, gt=0, description="RANSAC reprojection threshold (px), estimation_options.ransac.max_error."
+        default=4.0, gt=0, description="RANSAC reprojection threshold (px), estimation_options.ransac.max_error. 4, not 8 "
+        "(until 2026-12-24): at 8 px a few wrong matches 4-8 px off joined the inliers and pulled the refined pose; "
+        "2018-05-15 S07 (past the row end, facing the shed across bare soil) was 9.0 mm off the map's keyframes there, "
+        "at 4 px 1.2 mm. The other 109 queries of the five demo dates moved by at most 0.5 mm (worst 3.1 -> 2.6 mm)."
     )
     min_inliers: int = Field(default=30, ge=6, description="A pose with fewer 2-D/3-D inliers is rejected (ok False).")
     min_inlier_ratio: float = Field(
