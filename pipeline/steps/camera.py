@@ -264,7 +264,8 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
     work = ref.work()
     ev = config.evaluate
     key = stage_key("camera_eval", {"reloc": config.reloc.model_dump(mode="json"), "query_frame": ev.query_frame,
-                                    "local_sigma_m": ev.local_sigma_m, "direction_tie_deg": ev.direction_tie_deg},
+                                    "local_sigma_m": ev.local_sigma_m, "direction_tie_deg": ev.direction_tie_deg,
+                                    "cell_tie_mm": ev.cell_tie_mm},
                      {"sfm": sfm.ref, "grid": grid.ref})
     if (done := work.cached("camera_eval", key)) is not None:
         return done
@@ -292,13 +293,15 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         latency.append(answer.timings_ms.get("total", np.nan))
         outcomes.append(evaluate.QueryOutcome(q.file, answer.T_world_cam if answer.ok else None, np.asarray(q.T_world_base)))
     grids = load_grids(grid)
-    cells = evaluate.evaluate_queries(outcomes, grids, truth_to_map, T_base_cam, ev.direction_tie_deg)
+    tie_m = ev.cell_tie_mm / 1000.0
+    cells = evaluate.evaluate_queries(outcomes, grids, truth_to_map, T_base_cam, ev.direction_tie_deg, tie_m)
     errors = evaluate.position_errors_cm(outcomes, truth_to_map, T_base_cam)
     errors_global = evaluate.position_errors_cm(outcomes, global_to_map, T_base_cam)
     sfm_report = sfm.report()
     metrics = {"registered_fraction": sfm_report.get("registered_fraction"),
                "keyframe_rmse_cm": round(report["keyframe_rmse_cm"], 2), "query_frame": ev.query_frame, "cells": cells,
-               "cells_global": evaluate.evaluate_queries(outcomes, grids, global_to_map, T_base_cam, ev.direction_tie_deg),
+               "cells_global": evaluate.evaluate_queries(outcomes, grids, global_to_map, T_base_cam, ev.direction_tie_deg,
+                                                         tie_m),
                "position_error_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors).items()},
                "position_error_global_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors_global).items()},
                "gnss_residual_median_m": sfm_report.get("georegistration", {}).get("residual_median_m")}

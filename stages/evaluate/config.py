@@ -35,6 +35,14 @@ class EvaluateConfig(BaseModel):
         "of the 8 directions is as near one as the other, and either counts as its direction (2018-07-08 S15 stands "
         "0.06 deg from a border; its estimate, 0.16 deg off, fell on the other side)."
     )
+    cell_tie_mm: float = Field(
+        1.0, ge=0, lt=150, description="Table IV cells: a true position within this of a cell border is as near the "
+        "cell across it as its own, and either counts as its cell (the cell-size analogue of direction_tie_deg). "
+        "1 mm: the evaluation carries the truth into the map frame to about that (query_frame local; the local "
+        "displacement of a keyframe predicted from the other passes' keyframes, leaving out its own pass, is off by "
+        "0.8-1.0 mm RMS on 2018-05-04, 05-15 and 06-02). 2018-05-15 S17 stands 0.2 mm from a border of both grids, "
+        "and its answer, 2 mm off, fell across it."
+    )
     local_sigma_m: float = Field(
         0.5, gt=0, description="Bandwidth of the local displacement; rows 2 m apart do not mix below ~0.7 m."
     )

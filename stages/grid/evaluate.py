@@ -21,6 +21,12 @@ and the true position, each put in its cell by the MAP_FORMAT.md formula.
   Table IV's 60 cm column is.
 - orientation_accuracy: fraction of localised records with a direction whose
   direction equals the true one (8 directions, directions.py).
+- tie_m: a true position within tie_m of a cell border is as near the cell
+  across it as its own, so an estimate in that neighbour counts as correct (and
+  as no cell error in Eq. (1)). The truth is known only so well: the evaluation
+  carries it into the map frame to about 1 mm (stages.evaluate.config,
+  `cell_tie_mm`), and 2018-05-15 S17 stands 0.2 mm from a border. `tied` marks
+  the records within the band, whatever their estimate.
 
 Figures without records are None, and `cell_metrics` leaves them out
 (MAP_FORMAT.md metrics.json: missing figures are absent, never zero).
@@ -34,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.errors import InputError
-from stages.grid.grid import OccupancyGrid, cell_centres, cells_of
+from stages.grid.grid import OccupancyGrid, cell_centres, to_axes
 
 CM_PER_M = 100.0
 
@@ -68,6 +74,7 @@ class CellErrors:
     rmse_cm: float | None
     max_error_cm: float | None
     max_cell_error_cm: float | None
+    tied: NDArray[np.bool_] | None = None  # (M,) true position within tie_m of a cell border
 
     @property
     def success_rate(self) -> float | None:
@@ -86,10 +93,12 @@ def cell_errors(
     true_xy: NDArray[np.float64],
     est_dir: NDArray[np.int64] | None = None,
     true_dir: NDArray[np.int64] | None = None,
+    tie_m: float = 0.0,
 ) -> CellErrors:
     """Cells and Table IV errors of M queries: est_xy (M, 2) ENU (NaN rows: not localised), true_xy (M, 2).
 
-    est_dir, true_dir (M,) directions 0..7 (est may be -1 where unknown).
+    est_dir, true_dir (M,) directions 0..7 (est may be -1 where unknown). tie_m: the border band within which
+    either cell is the true one (module docstring).
     """
     est = np.asarray(est_xy, dtype=np.float64).reshape(-1, 2)
     true = np.asarray(true_xy, dtype=np.float64).reshape(-1, 2)
@@ -97,10 +106,18 @@ def cell_errors(
         raise InputError(f"cell_errors: est_xy {est.shape} and true_xy {true.shape} differ in shape")
     if not np.all(np.isfinite(true)):
         raise InputError("cell_errors: true_xy contains NaN or infinity")
+    if tie_m < 0 or tie_m >= grid.cell_size_m / 2:
+        raise InputError(f"cell_errors: tie_m {tie_m} must be in [0, half the cell size {grid.cell_size_m / 2})")
     loc = np.all(np.isfinite(est), axis=1)  # (M,)
-    true_rc = cells_of(grid, true)
+    true_axes = to_axes(grid, true)  # (M, 2) continuous (row, col)
+    true_rc = np.floor(true_axes).astype(np.int64)
     est_rc = np.full_like(true_rc, -1)
-    est_rc[loc] = cells_of(grid, est[loc])
+    est_rc[loc] = np.floor(to_axes(grid, est[loc])).astype(np.int64)
+    frac = true_axes - true_rc  # (M, 2) in [0, 1)
+    band = tie_m / grid.cell_size_m
+    low, high = frac < band, frac >= 1.0 - band  # (M, 2) within the band of the lower / upper border
+    across = loc[:, None] & ((low & (est_rc == true_rc - 1)) | (high & (est_rc == true_rc + 1)))
+    true_rc = np.where(across, est_rc, true_rc)  # a tied axis takes the estimate's side of its border
     correct = loc & np.all(est_rc == true_rc, axis=1)
     centre_err = np.full(len(est), np.nan)
     centre_err[loc] = np.linalg.norm(cell_centres(grid, est_rc[loc]) - true[loc], axis=1)
@@ -123,6 +140,7 @@ def cell_errors(
         rmse_cm=rmse_eq1_cm(est_rc[loc], true_rc[loc], grid.cell_size_m),
         max_error_cm=float(np.nanmax(centre_err) * CM_PER_M) if any_loc else None,
         max_cell_error_cm=float(cell_err.max() * CM_PER_M) if any_loc else None,
+        tied=np.any(low | high, axis=1) if tie_m > 0 else np.zeros(len(est), dtype=bool),
     )
 
 

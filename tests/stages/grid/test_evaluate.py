@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from pipeline.errors import InputError
 from stages.grid import OccupancyGrid, cell_centre, cell_errors, cell_metrics, rmse_eq1_cm
 
 
@@ -62,3 +63,25 @@ def test_all_correct_gives_zero_rmse_and_missing_figures_are_absent():
     assert "orientation_accuracy" not in cell_metrics(e)
     none = cell_errors(g, np.full((2, 2), np.nan), true_xy)
     assert cell_metrics(none) == {"success_rate": 0.0}
+
+
+def test_a_true_position_on_a_cell_border_counts_either_cell():
+    """Cell (5, 5) of 30 cm spans x, y 1.5-1.8 m. A truth 0.2 mm inside its lower y border (2018-05-15 S17 stood
+    0.2 mm from one) with an answer 2 mm off across it: within a 1 mm tie band either cell is the query's, Eq. (1)
+    counts no error; with no band it is a miss. An answer two cells off, or across the far border, stays a miss,
+    and a truth 5 mm inside the border is not tied."""
+    g = grid()
+    true_xy = np.array([[1.60, 1.5002], [1.60, 1.5002], [1.60, 1.5002], [1.60, 1.505]])
+    est_xy = np.array([[1.60, 1.4982], [1.60, 1.10], [1.60, 1.81], [1.60, 1.4990]])
+    tied = cell_errors(g, est_xy, true_xy, tie_m=0.001)
+    strict = cell_errors(g, est_xy, true_xy)
+    np.testing.assert_array_equal(tied.correct, [True, False, False, False])
+    np.testing.assert_array_equal(tied.tied, [True, True, True, False])
+    np.testing.assert_array_equal(strict.correct, [False, False, False, False])
+    assert not strict.tied.any()
+    np.testing.assert_array_equal(tied.true_rc[0], tied.est_rc[0])  # the tied axis took the answer's side
+    np.testing.assert_array_equal(tied.true_rc[1:], [[5, 5]] * 3)
+    assert tied.rmse_cm == pytest.approx(math.sqrt((0 + 60**2 + 30**2 + 30**2) / 4))
+    assert strict.rmse_cm == pytest.approx(math.sqrt((30**2 + 60**2 + 30**2 + 30**2) / 4))
+    with pytest.raises(InputError, match="tie_m"):
+        cell_errors(g, est_xy, true_xy, tie_m=0.15)
