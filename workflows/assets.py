@@ -23,6 +23,7 @@ from pipeline.steps import (
 from pipeline.checks import camera_failures, lidar_failures
 from pipeline.steps.camera import sfm_pending_tiles
 from pipeline.steps.lidar import built_lidar
+from pipeline.steps.publish import version_figures
 from workflows.metadata import report_metadata
 from workflows.partitions import surveys
 from workflows.resources import FarmmapResource
@@ -168,8 +169,10 @@ def map_version(context: dg.AssetExecutionContext, farmmap: FarmmapResource, sur
     name = publish_step(ref, config, farmmap.store_root, survey_ingested, keyframes, camera_sfm, mesh_grid, camera_eval,
                         plants_result, gpc_result, lidar_eval_result)
     held = [r.ref for r in (gpc_result, plants_result, lidar_eval_result) if r is not None]
+    season = version_figures(farmmap.store_root, ref.field, name, ref.date) if name else {}
     context.add_output_metadata({"version": name or "not published (unreferenced or empty map)",
-                                 "store": farmmap.store_root, "lidar": ", ".join(held) or "not built"})
+                                 "store": farmmap.store_root, "lidar": ", ".join(held) or "not built",
+                                 **report_metadata(season, "season.")})
     return name
 
 

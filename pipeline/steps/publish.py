@@ -306,6 +306,27 @@ def _season_plants(staging: Path, merged: Any, frame: Any) -> None:
     (staging / "plants.geojson").write_text(json.dumps({"type": "FeatureCollection", "features": features}))
 
 
+def version_figures(store_root: str, field: str, version: str, date: str) -> dict[str, Any]:
+    """The season's figures of `date` in a published version (the merge section of its metrics.json), for the
+    map_version asset's Dagster metadata: the trajectory RMSE, the plant centres' consistency, Table IV of the date's
+    queries in the merged map and its L-PC errors there. A figure the version does not hold is absent."""
+    store = MapStore(store_root)
+    merge = json.loads(store.fs.cat_file(f"{store.version_path(field, version)}/metrics.json")).get("merge", {})
+    out: dict[str, Any] = {}
+    if (rmse := merge.get("trajectory_rmse_cm", {}).get(date)) is not None:
+        out["trajectory_rmse_cm"] = rmse
+    if (consistency := merge.get("plant_centre_consistency_rms_cm")) is not None:
+        out["plant_centre_consistency_rms_cm"] = consistency
+    localisation = merge.get("localisation", {}).get(date, {})
+    for size, cells in localisation.get("cells", {}).items():
+        out.update({f"localisation.{size}.{k}": cells[k] for k in ("success_rate", "rmse_cm", "orientation_accuracy")
+                    if k in cells})
+    out.update({f"localisation.position_error_{k}_cm": v for k, v in localisation.get("position_error_cm", {}).items()})
+    lpc = merge.get("lpc", {}).get(date, {})
+    out.update({f"lpc.{k}": lpc[k] for k in ("success_rate", "lpc_error_median_mm", "lpc_error_max_mm") if k in lpc})
+    return out
+
+
 def publish_step(ref: SurveyRef, config: FarmmapConfig, store_root: str, ingest: StageResult,
                  keyframes: StageResult | None, sfm: StageResult | None, grid: StageResult | None, camera_eval: StageResult | None,
                  plants: StageResult | None, gpc: StageResult | None, lidar_eval: StageResult | None) -> str | None:
