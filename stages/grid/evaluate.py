@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from pipeline.errors import InputError
-from stages.grid.grid import OccupancyGrid, cell_centres, to_axes
+from stages.grid.grid import OccupancyGrid, cell_centres, cells_of, to_axes
 
 CM_PER_M = 100.0
 
@@ -74,7 +74,7 @@ class CellErrors:
     rmse_cm: float | None
     max_error_cm: float | None
     max_cell_error_cm: float | None
-    tied: NDArray[np.bool_] | None = None  # (M,) true position within tie_m of a cell border
+    tied: NDArray[np.bool_]  # (M,) true position within tie_m of a cell border
 
     @property
     def success_rate(self) -> float | None:
@@ -110,9 +110,9 @@ def cell_errors(
         raise InputError(f"cell_errors: tie_m {tie_m} must be in [0, half the cell size {grid.cell_size_m / 2})")
     loc = np.all(np.isfinite(est), axis=1)  # (M,)
     true_axes = to_axes(grid, true)  # (M, 2) continuous (row, col)
-    true_rc = np.floor(true_axes).astype(np.int64)
+    true_rc = np.floor(true_axes).astype(np.int64)  # cells_of's formula, keeping the continuous coordinates
     est_rc = np.full_like(true_rc, -1)
-    est_rc[loc] = np.floor(to_axes(grid, est[loc])).astype(np.int64)
+    est_rc[loc] = cells_of(grid, est[loc])
     frac = true_axes - true_rc  # (M, 2) in [0, 1)
     band = tie_m / grid.cell_size_m
     low, high = frac < band, frac >= 1.0 - band  # (M, 2) within the band of the lower / upper border
@@ -140,7 +140,7 @@ def cell_errors(
         rmse_cm=rmse_eq1_cm(est_rc[loc], true_rc[loc], grid.cell_size_m),
         max_error_cm=float(np.nanmax(centre_err) * CM_PER_M) if any_loc else None,
         max_cell_error_cm=float(cell_err.max() * CM_PER_M) if any_loc else None,
-        tied=np.any(low | high, axis=1) if tie_m > 0 else np.zeros(len(est), dtype=bool),
+        tied=np.any(low | high, axis=1) & (tie_m > 0),
     )
 
 
