@@ -293,15 +293,14 @@ def camera_eval_step(ref: SurveyRef, config: FarmmapConfig, ingest: StageResult,
         latency.append(answer.timings_ms.get("total", np.nan))
         outcomes.append(evaluate.QueryOutcome(q.file, answer.T_world_cam if answer.ok else None, np.asarray(q.T_world_base)))
     grids = load_grids(grid)
-    tie_m = ev.cell_tie_mm / 1000.0
-    cells = evaluate.evaluate_queries(outcomes, grids, truth_to_map, T_base_cam, ev.direction_tie_deg, tie_m)
+    cells = evaluate.evaluate_queries(outcomes, grids, truth_to_map, T_base_cam, ev.direction_tie_deg, ev.cell_tie_mm)
     errors = evaluate.position_errors_cm(outcomes, truth_to_map, T_base_cam)
     errors_global = evaluate.position_errors_cm(outcomes, global_to_map, T_base_cam)
     sfm_report = sfm.report()
     metrics = {"registered_fraction": sfm_report.get("registered_fraction"),
                "keyframe_rmse_cm": round(report["keyframe_rmse_cm"], 2), "query_frame": ev.query_frame, "cells": cells,
                "cells_global": evaluate.evaluate_queries(outcomes, grids, global_to_map, T_base_cam, ev.direction_tie_deg,
-                                                         tie_m),
+                                                         ev.cell_tie_mm),
                "position_error_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors).items()},
                "position_error_global_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors_global).items()},
                "gnss_residual_median_m": sfm_report.get("georegistration", {}).get("residual_median_m")}

@@ -120,7 +120,7 @@ def season_localisation(folder: Path, ref_date: str, truths: dict[str, DateTruth
         errors = evaluate.position_errors_cm(outcomes, truth_to_map, T_base_cam)
         out[date] = {"cells": evaluate.evaluate_queries(outcomes, grids, truth_to_map, T_base_cam,
                                                         config.evaluate.direction_tie_deg,
-                                                        config.evaluate.cell_tie_mm / 1000.0),
+                                                        config.evaluate.cell_tie_mm),
                      "position_error_cm": {k: round(v, 2) for k, v in evaluate.error_summary_cm(errors).items()},
                      "answered_by": {d: answered.count(d) for d in sorted(set(answered) - {None})},
                      "query_errors_cm": [round(float(e), 2) if np.isfinite(e) else None for e in errors]}

@@ -120,13 +120,13 @@ def error_summary_cm(errors_cm: NDArray[np.float64]) -> dict[str, float]:
 
 def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid], truth_to_map: Similarity | LocalTruthToMap,
                      T_base_cam: NDArray[np.float64], direction_tie_deg: float = 0.0,
-                     cell_tie_m: float = 0.0) -> dict[str, dict[str, float]]:
+                     cell_tie_mm: float = 0.0) -> dict[str, dict[str, float]]:
     """Table IV per cell size ("0.3", "0.6") over the queries, in the map frame.
 
     A true heading within direction_tie_deg of the border between two of the 8 directions is as near one as the
     other: either counts as its direction (2018-07-08 S15 stands 0.06 deg from a border, and its estimate, 0.16 deg
     off, falls on the other side). `direction_ties` counts those queries. Likewise a true position within
-    cell_tie_m of a cell border is in either cell (stages.grid.evaluate.cell_errors; 2018-05-15 S17 stands 0.2 mm
+    cell_tie_mm of a cell border is in either cell (stages.grid.evaluate.cell_errors; 2018-05-15 S17 stands 0.2 mm
     from one, and its answer, 2 mm off, falls across it); `cell_ties` counts those queries."""
     m = len(queries)
     est_xy = np.full((m, 2), np.nan)
@@ -148,7 +148,7 @@ def evaluate_queries(queries: list[QueryOutcome], grids: dict[str, OccupancyGrid
         below, above = angles_to_directions(angle - direction_tie_deg), angles_to_directions(angle + direction_tie_deg)
         tie = below != above  # NaN (no heading): -1 on both sides, no tie
         true_dir = np.where(tie & ((est_dir == below) | (est_dir == above)), est_dir, angles_to_directions(angle))
-        errors = cell_errors(grid, est_xy, true_xy, est_dir, true_dir, cell_tie_m)
+        errors = cell_errors(grid, est_xy, true_xy, est_dir, true_dir, cell_tie_mm / 1000.0)
         out[key] = {**cell_metrics(errors), "queries": m, "localised": int(ok.sum()), "direction_ties": int(tie.sum()),
                     "cell_ties": int(np.sum(errors.tied))}
     return out

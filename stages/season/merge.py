@@ -174,8 +174,8 @@ def _lidar_corrections(prev: SeasonState, before: dict[str, F64], new_dates: Seq
     the whole survey. Placed by the plant registrations (a chain back to the first date), each full demo date's
     lidar map sat 1.0-1.3 cm off that fit (v0004 of 2026-12-24), and 2018-07-08's L-PC queries, localised in the
     version's G-PC, came out 12.8 mm median and 19.7 mm max off the truth in the season's frame (3.1 / 6.1 mm in
-    the date's own map; 2.9 / 5.3 mm placed by its trajectory). Fitting the graph's 62 keyframes of a date instead of its ~400 keyframes did not help
-    (07-08: 13.5 mm median off the merged frame): the camera and lidar trajectories of a date differ by 10-17 mm
+    the date's own map; 2.9 / 5.3 mm placed by its trajectory). Fitting the graph's 62 keyframes of a date
+    instead of its ~400 keyframes did not help (07-08: 13.5 mm median off the merged frame): the camera and lidar trajectories of a date differ by 10-17 mm
     median, correlated along the survey, and only the whole survey averages that out (mean under 2 mm).
 
     Why apart from the camera map's at all: the camera map is rescaled to the season by the visual fit

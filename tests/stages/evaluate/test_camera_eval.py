@@ -162,7 +162,7 @@ def test_a_heading_on_the_border_of_two_directions_counts_either(lanes):
 
 def test_a_position_on_a_cell_border_counts_either_cell(lanes):
     """A truth 0.2 mm from a cell border of both grids (col 10 of the 30 cm grid is col 5 of the 60 cm one) and
-    an answer 2 mm off across it, as 2018-05-15 S17: with cell_tie_m 1 mm either cell is the query's; with 0 it
+    an answer 2 mm off across it, as 2018-05-15 S17: with cell_tie_mm 1 either cell is the query's; with 0 it
     is a miss at both sizes."""
     T_base, T_cam, grids = lanes
     truth_to_map, _ = map_alignment(T_base[:, :3, 3], T_base[:, :3, 3])
@@ -173,7 +173,7 @@ def test_a_position_on_a_cell_border_counts_either_cell(lanes):
         return base_pose(x, y, np.arctan2(g.col_axis[1], g.col_axis[0]))
 
     queries = [QueryOutcome("border", at(10 - 0.0018 / 0.3) @ T_BASE_CAM, at(10 + 0.0002 / 0.3))]
-    tied = evaluate_queries(queries, grids, truth_to_map, T_BASE_CAM, cell_tie_m=0.001)
+    tied = evaluate_queries(queries, grids, truth_to_map, T_BASE_CAM, cell_tie_mm=1.0)
     strict = evaluate_queries(queries, grids, truth_to_map, T_BASE_CAM)
     for key in ("0.3", "0.6"):
         assert tied[key]["success_rate"] == 1.0 and tied[key]["rmse_cm"] == 0.0 and tied[key]["cell_ties"] == 1
